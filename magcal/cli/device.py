@@ -1,0 +1,5 @@
+"""Sub-commands (placeholder until their issue lands)."""
+
+
+def register(commands) -> None:
+    pass

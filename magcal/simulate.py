@@ -1,0 +1,209 @@
+"""The paper's experiment in software: a body-worn unit on a segment rotating about a joint.
+
+The segment performs reciprocating rotations about its three axes (the paper's manual 3-axis
+back-and-forth motion), the unit sits on a lever arm from the joint (so the accelerometer sees
+centripetal and tangential acceleration), and the sensors have the imperfections a real unit
+has: gyro noise and bias, a magnetometer with per-axis sensitivity, offset, optional soft-iron
+off-diagonals, misalignment to the gyro, noise, integer quantisation and an optional time lag.
+
+The magnetometer model is the calibration contract inverted:
+``M = S A^T m_body + b``, ``m_body = R(t - lag)^T m_world``, ``|m_world| = 1``.
+
+:func:`simulate` gives a whole recording and its truth; :class:`Simulator` produces samples
+for any times in sequence, which is what the emulated sensor unit streams.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from . import __version__
+from .geometry import euler_deg, from_zyz_deg, wxyz
+from .recording import Recording
+from .sensors import G0
+
+#: Each phase: (relative duration, amplitudes roll/pitch/yaw in degrees, frequencies in Hz).
+Phase = tuple[float, tuple[float, float, float], tuple[float, float, float]]
+_F = (0.40, 0.40, 0.35)
+MOTIONS: dict[str, list[Phase]] = {
+    # Hold still, then back and forth about x, y, z in turn, then all three together.
+    "calibration": [(1, (70, 0, 0), _F), (1, (0, 60, 0), _F), (1, (0, 0, 80), _F),
+                    (1.75, (50, 45, 70), (0.31, 0.43, 0.23))],
+    # A second, different motion for validating posture (slower, heading wanders).
+    "validation": [(1, (35, 30, 100), (0.21, 0.27, 0.07)), (1, (55, 20, 60), (0.33, 0.17, 0.11))],
+    # Degenerate motions the excitation check must refuse.
+    "yaw-only": [(1, (0, 0, 90), _F)],
+    "single-plane": [(1, (0, 70, 0), _F)],
+    "static": [],
+}
+
+
+@dataclass
+class SimulationConfig:
+    duration_s: float = 60.0
+    rate_hz: float = 100.0
+    motion: str = "calibration"
+    still_s: float = 3.0  # still period at the start (the "hold still" step)
+    lever_arm_m: tuple[float, float, float] = (0.0, 0.0, -0.25)  # joint -> unit, body frame
+    heading_deg: float = 30.0
+    dip_deg: float = 50.0  # magnetic inclination (Akita: ~50 deg)
+    # Magnetometer (counts), resembling the paper's Table 1.
+    mag_sensitivity: tuple[float, float, float] = (236.0, 212.0, 258.0)
+    mag_offset: tuple[float, float, float] = (-1003.0, -872.0, -1098.0)
+    mag_soft_iron_offdiag: float = 0.0  # relative size of symmetric off-diagonal soft iron
+    mag_alignment_zyz_deg: tuple[float, float, float] = (-1.57, -0.83, 0.23)  # psi, theta, phi
+    mag_noise_rel: float = 0.005  # 1-sigma noise as a fraction of the field
+    mag_quantise: bool = True
+    mag_lag_s: float = 0.0
+    # Gyroscope (rad/s) and accelerometer (m/s^2), body frame.
+    gyro_noise: float = 0.01
+    gyro_bias_deg_s: tuple[float, float, float] = (0.08, -0.05, 0.06)
+    gyro_lsb_per_deg_s: float | None = 14.375
+    acc_noise: float = 0.03
+    acc_lsb_per_g: float | None = 256.0
+
+    def with_overrides(self, **kw) -> "SimulationConfig":
+        return replace(self, **{k: v for k, v in kw.items() if v is not None})
+
+
+SCENARIOS: dict[str, SimulationConfig] = {
+    "paper": SimulationConfig(),
+    # METHOD.md / issue 6: what breaks the paper's assumptions on real body-worn units.
+    "hard": SimulationConfig(mag_soft_iron_offdiag=0.03, gyro_bias_deg_s=(0.5, -0.4, 0.3),
+                             mag_lag_s=0.010, mag_alignment_zyz_deg=(25.0, 1.6, -23.8)),
+}
+
+
+@dataclass
+class Truth:
+    """What the simulator knows: the calibration in profile form, and the nuisances."""
+
+    offset: np.ndarray
+    soft_iron: np.ndarray
+    alignment: np.ndarray
+    gyro_bias: np.ndarray
+    field_world: np.ndarray
+    config: SimulationConfig
+    seed: int
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def sensitivity(self) -> np.ndarray:
+        return np.diag(self.soft_iron).copy()
+
+    def calibration_dict(self) -> dict:
+        from .geometry import zyz_deg
+        return {"offset": self.offset.tolist(), "soft_iron": self.soft_iron.tolist(),
+                "alignment": self.alignment.tolist(), "sensitivity": self.sensitivity.tolist(),
+                "alignment_zyz_deg": zyz_deg(self.alignment).tolist()}
+
+    def to_dict(self) -> dict:
+        return {"format": "magcal-truth", "software": f"magcal {__version__}",
+                "model": "M = soft_iron @ alignment.T @ m_body + offset, |m_world| = 1",
+                "calibration": self.calibration_dict(),
+                "gyro_bias_rad_s": self.gyro_bias.tolist(),
+                "mag_lag_s": self.config.mag_lag_s, "field_world_enu": self.field_world.tolist(),
+                "seed": self.seed, "config": asdict(self.config)}
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n", encoding="utf-8")
+
+
+class Simulator:
+    """Deterministic per seed; :meth:`sample` draws noise in call order."""
+
+    def __init__(self, config: SimulationConfig | None = None, seed: int = 0):
+        self.config = cfg = config or SimulationConfig()
+        if cfg.motion not in MOTIONS:
+            raise ValueError(f"unknown motion '{cfg.motion}': one of {', '.join(MOTIONS)}")
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        n = len(cfg.mag_sensitivity)
+        off = cfg.mag_soft_iron_offdiag * self.rng.uniform(-1, 1, (n, n))
+        off = (off + off.T) / 2 * np.mean(cfg.mag_sensitivity)
+        np.fill_diagonal(off, 0.0)
+        dip = np.radians(cfg.dip_deg)
+        self.truth = Truth(
+            offset=np.array(cfg.mag_offset, float),
+            soft_iron=np.diag(cfg.mag_sensitivity) + off,
+            alignment=from_zyz_deg(cfg.mag_alignment_zyz_deg),
+            gyro_bias=np.radians(cfg.gyro_bias_deg_s),
+            field_world=np.array([0.0, np.cos(dip), -np.sin(dip)]),
+            config=cfg, seed=seed)
+        self._phases = self._schedule()
+
+    def _schedule(self) -> list[tuple[float, float, np.ndarray, np.ndarray]]:
+        cfg = self.config
+        phases = MOTIONS[cfg.motion]
+        total = sum(p[0] for p in phases) or 1.0
+        moving = max(cfg.duration_s - cfg.still_s, 0.0)
+        t0, out = cfg.still_s, []
+        for weight, amp, freq in phases:
+            length = moving * weight / total
+            out.append((t0, length, np.radians(amp), np.asarray(freq)))
+            t0 += length
+        return out
+
+    def angles(self, t: np.ndarray) -> np.ndarray:
+        """Roll, pitch, yaw (rad) of the segment at times ``t``, smooth in time."""
+        t = np.atleast_1d(np.asarray(t, float))
+        out = np.zeros((len(t), 3))
+        for start, length, amp, freq in self._phases:
+            u = np.clip((t - start) / length, 0.0, 1.0)
+            ramp = min(1.0, length / 4) / length  # 1 s raised-cosine taper at both ends
+            window = np.sin(np.pi / 2 * np.clip(np.minimum(u, 1 - u) / ramp, 0, 1)) ** 2
+            out += window[:, None] * amp * np.sin(2 * np.pi * freq * (t - start)[:, None])
+        out[:, 2] += np.radians(self.config.heading_deg)
+        return out
+
+    def orientation(self, t: np.ndarray) -> Rotation:
+        a = self.angles(t)
+        return Rotation.from_euler("ZYX", a[:, ::-1])
+
+    def sample(self, t: np.ndarray) -> dict[str, np.ndarray]:
+        """Sensor readings at times ``t`` (s): gyr, acc, mag (raw counts) and the truth."""
+        cfg, truth, rng = self.config, self.truth, self.rng
+        t = np.atleast_1d(np.asarray(t, float))
+        h = 1e-4
+        rot = self.orientation(t)
+        omega = (self.orientation(t - h).inv() * self.orientation(t + h)).as_rotvec() / (2 * h)
+        lever = np.asarray(cfg.lever_arm_m)
+        hh = 1e-3
+        pos = [self.orientation(t + k * hh).apply(lever) for k in (-1, 0, 1)]
+        accel_world = (pos[0] - 2 * pos[1] + pos[2]) / hh**2
+        specific_force = rot.inv().apply(accel_world + [0.0, 0.0, G0])
+        m_body = self.orientation(t - cfg.mag_lag_s).inv().apply(truth.field_world)
+        m_mag = m_body @ truth.alignment  # rows: A^T m_body
+        noise = cfg.mag_noise_rel * np.mean(cfg.mag_sensitivity)
+        mag = m_mag @ truth.soft_iron.T + truth.offset + rng.normal(0, noise, m_mag.shape)
+        gyr = omega + truth.gyro_bias + rng.normal(0, cfg.gyro_noise, omega.shape)
+        acc = specific_force + rng.normal(0, cfg.acc_noise, omega.shape)
+        if cfg.mag_quantise:
+            mag = np.round(mag)
+        if cfg.gyro_lsb_per_deg_s:
+            q = np.radians(1.0) / cfg.gyro_lsb_per_deg_s
+            gyr = np.round(gyr / q) * q
+        if cfg.acc_lsb_per_g:
+            q = G0 / cfg.acc_lsb_per_g
+            acc = np.round(acc / q) * q
+        return {"gyr": gyr, "acc": acc, "mag": mag, "quat": wxyz(rot), "omega": omega,
+                "euler_deg": euler_deg(rot)}
+
+    def recording(self) -> Recording:
+        cfg = self.config
+        t = np.arange(int(round(cfg.duration_s * cfg.rate_hz))) / cfg.rate_hz
+        s = self.sample(t)
+        meta = {"source": f"magcal simulate (seed {self.seed}, motion {cfg.motion})",
+                "mag_unit": "counts", "unit_id": f"SIM-{self.seed:04d}"}
+        return Recording(t, s["gyr"], s["acc"], s["mag"], ref_quat=s["quat"],
+                         ref_euler_deg=s["euler_deg"], meta=meta)
+
+
+def simulate(config: SimulationConfig | None = None, seed: int = 0) -> tuple[Recording, Truth]:
+    sim = Simulator(config, seed)
+    return sim.recording(), sim.truth
