@@ -1,5 +1,101 @@
-"""Sub-commands (placeholder until their issue lands)."""
+"""``magcal posture`` and ``magcal validate`` (CONTRACTS.md section 4)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+from ..errors import InputError
+from ..posture import VQF_VARIANTS, fuse_vqf, integrate_gyro
+from ..profile import load_calibration
+from ..recording import load_recording
+from ..validation import validation_table
 
 
 def register(commands) -> None:
-    pass
+    posture = commands.add_parser(
+        "posture", help="estimate orientation (VQF fusion, or gyro integration only)",
+        description="Orientation per recording row: time_s, qw, qx, qy, qz, roll_deg, "
+                    "pitch_deg, yaw_deg (body -> world ENU, R = Rz(yaw) Ry(pitch) Rx(roll)).")
+    posture.add_argument("recording", type=Path, metavar="REC.csv")
+    posture.add_argument("--profile", type=Path, metavar="P.json",
+                         help="calibrate the magnetometer with this profile (default: raw)")
+    posture.add_argument("--no-mag", action="store_true",
+                         help="6D fusion: gyroscope and accelerometer only")
+    posture.add_argument("--gyro-only", action="store_true",
+                         help="integrate the gyroscope alone (the paper's 'gyro sensor' row)")
+    _fusion_options(posture, rejection_default=True)
+    posture.add_argument("-o", "--output", type=Path, required=True, metavar="POSTURE.csv")
+    posture.set_defaults(run=run_posture)
+
+    validate = commands.add_parser(
+        "validate", help="the paper's Table 2: heading and inclination RMSE per calibration",
+        description="Gyro only, fusion without calibration and fusion with each profile, "
+                    "scored against the recording's reference orientation (BROAD metrics); "
+                    "reference-free consistency numbers when there is no reference.")
+    validate.add_argument("recording", type=Path, metavar="REC.csv")
+    validate.add_argument("--profile", type=Path, action="append", default=[], metavar="P.json",
+                          help="a profile to validate (repeat for several)")
+    _fusion_options(validate, rejection_default=False)
+    validate.add_argument("--json", action="store_true", help="machine-readable output")
+    validate.add_argument("--plot", type=Path, metavar="OUT.png",
+                          help="draw roll, pitch, yaw over time (needs PySide6 and pyqtgraph)")
+    validate.set_defaults(run=run_validate)
+
+
+def _fusion_options(parser: argparse.ArgumentParser, rejection_default: bool) -> None:
+    parser.add_argument("--mag-rejection", action=argparse.BooleanOptionalAction,
+                        default=rejection_default,
+                        help="VQF's magnetic disturbance rejection (default: %(default)s)")
+    parser.add_argument("--variant", choices=VQF_VARIANTS, default="offline",
+                        help="VQF offline (acausal, default) or real-time")
+
+
+def run_posture(args) -> int:
+    if args.gyro_only and (args.profile or args.no_mag):
+        raise InputError("--gyro-only uses no magnetometer: drop --profile and --no-mag")
+    if args.profile and args.no_mag:
+        raise InputError("--profile calibrates the magnetometer that --no-mag switches off: "
+                         "drop one of them")
+    calibration = load_calibration(args.profile) if args.profile else None
+    recording = load_recording(args.recording)
+    if args.gyro_only:
+        estimate = integrate_gyro(recording)
+    else:
+        estimate = fuse_vqf(recording, calibration, use_mag=not args.no_mag,
+                            mag_rejection=args.mag_rejection, variant=args.variant)
+    estimate.save(args.output)
+    print(f"wrote {len(recording)} rows to {args.output} ({estimate.describe()})")
+    return 0
+
+
+def run_validate(args) -> int:
+    plot = _plot_function() if args.plot else None
+    calibrations = {}
+    for path in args.profile:
+        calibration = load_calibration(path)
+        calibrations[f"{path.name} ({calibration.method})"] = calibration
+    recording = load_recording(args.recording)
+    report = validation_table(recording, calibrations, mag_rejection=args.mag_rejection,
+                              variant=args.variant)
+    if plot is not None:
+        if not report.rows:
+            raise InputError(f"{recording.name} has no reference orientation to plot against: "
+                             "drop --plot")
+        plot(report, args.plot)
+        report.notes.append(f"Plot written to {args.plot}.")
+    print(report.to_json() if args.json else report.to_text())
+    return 0
+
+
+def _plot_function():
+    """The Qt plotting helper, imported only for --plot (magcal itself never imports Qt)."""
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+    try:
+        from magcal_studio.report_plot import save_validation_plot
+    except ImportError as exc:
+        raise InputError(f"--plot needs PySide6 and pyqtgraph ({exc.name or exc} could not be "
+                         "imported): pip install 'magcal[gui]', or drop --plot") from None
+    return save_validation_plot

@@ -1,0 +1,184 @@
+"""Posture (orientation) estimation: gyro integration and VQF sensor fusion.
+
+Every estimator returns a :class:`PostureEstimate`: body -> world quaternions (Hamilton,
+``w, x, y, z``, CONTRACTS.md section 1), the roll/pitch/yaw derived from them, and the
+settings that produced them, so that every table and file can say how it was made.
+
+- :func:`integrate_gyro`: the paper's "gyro sensor" row, exact quaternion integration of the
+  gyroscope alone (no bias removal, no gravity, no magnetometer) from a start orientation.
+- :func:`fuse_vqf`: VQF (Laidig & Seel 2023), offline (acausal) or real-time, 6D (gyro +
+  accelerometer) or 9D (+ magnetometer, raw or calibrated). VQF's world frame is ENU with
+  heading from the magnetometer (x east, y north, z up), the contract's fusion frame; its
+  quaternions are ``w, x, y, z`` body -> world, as ours (checked in tests/test_posture.py).
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import vqf
+from scipy.spatial.transform import Rotation
+
+from .calibration.model import Calibration
+from .errors import InputError
+from .geometry import euler_deg, rotation_from_euler_deg, rotation_from_wxyz, wxyz
+from .recording import TIME, Recording, write_atomic
+
+POSTURE_COLUMNS = (TIME, "qw", "qx", "qy", "qz", "roll_deg", "pitch_deg", "yaw_deg")
+VQF_VARIANTS = ("offline", "real-time")
+#: Accelerometer samples averaged to level the gyro-only start when there is no reference.
+LEVELLING_SAMPLES = 10
+
+
+@dataclass
+class PostureEstimate:
+    """Orientation per recording sample and how it was estimated."""
+
+    time: np.ndarray
+    quat: np.ndarray  # (N, 4) w, x, y, z, body -> world
+    settings: dict
+    diagnostics: dict = field(default_factory=dict)  # per-sample flags the estimator reports
+
+    @property
+    def rotation(self) -> Rotation:
+        return rotation_from_wxyz(self.quat)
+
+    @property
+    def euler_deg(self) -> np.ndarray:
+        return euler_deg(self.rotation)
+
+    def describe(self) -> str:
+        """The settings in one line, e.g. ``vqf offline 9D, magnetometer calibrated (...)``."""
+        s = self.settings
+        if s["estimator"] == "gyro-integration":
+            return f"gyro integration only, start {s['start']}"
+        rejection = "on" if s["params"].get("magDistRejectionEnabled", True) else "off"
+        return (f"VQF {s['variant']} {s['dimensions']}, magnetometer {s['magnetometer']}, "
+                f"magnetic disturbance rejection {rejection}")
+
+    def to_csv_text(self) -> str:
+        table = np.column_stack([self.time, self.quat, self.euler_deg])
+        buffer = io.StringIO()
+        buffer.write(",".join(POSTURE_COLUMNS) + "\n")
+        np.savetxt(buffer, table, delimiter=",", fmt="%.10g")
+        return buffer.getvalue()
+
+    def save(self, path: str | Path) -> Path:
+        """Write ``time_s, qw, qx, qy, qz, roll_deg, pitch_deg, yaw_deg`` atomically."""
+        write_atomic(Path(path), self.to_csv_text())
+        return Path(path)
+
+
+def reference_quaternions(recording: Recording) -> np.ndarray | None:
+    """The reference orientation as ``w, x, y, z`` rows (NaN where missing), or None.
+
+    Quaternion columns win over Euler columns when a recording has both.
+    """
+    if recording.ref_quat is not None:
+        q = np.array(recording.ref_quat, dtype=float)
+    elif recording.ref_euler_deg is not None:
+        euler = np.asarray(recording.ref_euler_deg, dtype=float)
+        q = np.full((len(euler), 4), np.nan)
+        valid = np.isfinite(euler).all(axis=1)
+        q[valid] = wxyz(rotation_from_euler_deg(euler[valid]))
+    else:
+        return None
+    valid = np.isfinite(q).all(axis=1) & (np.linalg.norm(np.nan_to_num(q), axis=1) > 0.5)
+    q[~valid] = np.nan
+    q[valid] /= np.linalg.norm(q[valid], axis=1, keepdims=True)
+    return q
+
+
+def levelled_start(acc: np.ndarray) -> Rotation:
+    """Roll and pitch from the mean specific force of the first samples, yaw 0."""
+    ax, ay, az = np.mean(acc[:LEVELLING_SAMPLES], axis=0)
+    roll = np.degrees(np.arctan2(ay, az))
+    pitch = np.degrees(np.arctan2(-ax, np.hypot(ay, az)))
+    return rotation_from_euler_deg(np.array([roll, pitch, 0.0]))
+
+
+def cumulative_product(steps: Rotation) -> Rotation:
+    """``P[i] = steps[0] * ... * steps[i]`` by a log2(N)-step vectorised prefix scan."""
+    product = steps
+    shift = 1
+    while shift < len(product):
+        product = Rotation.concatenate([product[:shift], product[:-shift] * product[shift:]])
+        shift *= 2
+    return product
+
+
+def integrate_gyro(recording: Recording, start: Rotation | np.ndarray | None = None,
+                   start_index: int | None = None) -> PostureEstimate:
+    """Exact integration of the body-frame rate: ``q[k+1] = q[k] * exp(w dt)``.
+
+    Over each interval the rate is taken as the mean of its two samples. ``start`` is the
+    orientation at sample ``start_index`` (a Rotation or ``w, x, y, z``); by default the
+    reference's first valid sample, else a start levelled from the accelerometer (yaw 0).
+    """
+    recording.require_samples(2, "posture estimation")
+    if start is None:
+        start, start_index, label = _default_start(recording)
+    else:
+        label = "given"
+        start = start if isinstance(start, Rotation) else rotation_from_wxyz(start)
+    start_index = start_index or 0
+    rate = (recording.gyr[1:] + recording.gyr[:-1]) / 2
+    steps = Rotation.from_rotvec(rate * np.diff(recording.time)[:, None])
+    relative = Rotation.concatenate([Rotation.identity(), cumulative_product(steps)])
+    orientation = start * relative[start_index].inv() * relative
+    return PostureEstimate(recording.time, wxyz(orientation),
+                           {"estimator": "gyro-integration", "start": label,
+                            "start_index": int(start_index)})
+
+
+def _default_start(recording: Recording) -> tuple[Rotation, int, str]:
+    reference = reference_quaternions(recording)
+    if reference is not None and np.isfinite(reference[:, 0]).any():
+        index = int(np.argmax(np.isfinite(reference[:, 0])))
+        return rotation_from_wxyz(reference[index]), index, f"reference sample {index}"
+    return levelled_start(recording.acc), 0, "levelled from the accelerometer, yaw 0"
+
+
+def fuse_vqf(recording: Recording, calibration: Calibration | None = None, *,
+             use_mag: bool = True, mag_rejection: bool = True, variant: str = "offline",
+             params: dict | None = None) -> PostureEstimate:
+    """VQF orientation: 9D with the magnetometer (calibrated when ``calibration`` is given,
+    else raw readings), 6D with ``use_mag=False``.
+
+    ``mag_rejection`` switches VQF's magnetic disturbance rejection; ``params`` overrides
+    other VQFParams. VQF assumes a fixed rate: the median sampling interval is used.
+    """
+    if variant not in VQF_VARIANTS:
+        raise InputError(f"unknown VQF variant '{variant}': use one of {', '.join(VQF_VARIANTS)}")
+    if calibration is not None and not use_mag:
+        raise InputError("a calibration was given but the magnetometer is disabled: "
+                         "drop the profile or enable the magnetometer")
+    recording.require_samples(2, "posture estimation")
+    params = {**(params or {}), "magDistRejectionEnabled": bool(mag_rejection)}
+    ts = recording.sample_period
+    gyr, acc = (np.ascontiguousarray(a, dtype=float) for a in (recording.gyr, recording.acc))
+    mag, source = _magnetometer_input(recording, calibration, use_mag)
+    if variant == "offline":
+        out = vqf.offlineVQF(gyr, acc, mag, ts, params)
+    else:
+        out = vqf.VQF(ts, **params).updateBatch(gyr, acc, mag)
+    dimensions = "9D" if mag is not None else "6D"
+    quat = np.asarray(out[f"quat{dimensions}"], dtype=float)
+    settings = {"estimator": "vqf", "variant": variant, "dimensions": dimensions,
+                "magnetometer": source, "sample_period_s": ts, "params": params}
+    diagnostics = {key: np.asarray(out[key]) for key in ("restDetected", "magDistDetected")
+                   if key in out}
+    return PostureEstimate(recording.time, wxyz(rotation_from_wxyz(quat)), settings, diagnostics)
+
+
+def _magnetometer_input(recording: Recording, calibration: Calibration | None,
+                        use_mag: bool) -> tuple[np.ndarray | None, str]:
+    if not use_mag:
+        return None, "none"
+    if calibration is None:
+        return np.ascontiguousarray(recording.mag, dtype=float), "raw (no calibration)"
+    return (np.ascontiguousarray(calibration.apply(recording.mag)),
+            f"calibrated ({calibration.method})")
