@@ -18,6 +18,7 @@ field and gravity during still periods. A good calibration makes both small.
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -29,6 +30,7 @@ from .geometry import angle_between_deg, euler_deg, rotation_from_wxyz, wxyz
 from .posture import PostureEstimate, fuse_vqf, integrate_gyro, reference_quaternions
 from .recording import Recording
 from .sensors import G0
+from .simulate import SimulationConfig, simulate
 
 #: Moving: the gyro rate averaged over SMOOTHING_S exceeds MOVING_RAD_S; the scored span runs
 #: from the first to the last such sample (rest before and after the motion is left out).
@@ -244,3 +246,19 @@ def _euler_or_nan(q: np.ndarray) -> np.ndarray:
     valid = np.isfinite(q[:, 0])
     out[valid] = euler_deg(rotation_from_wxyz(q[valid]))
     return out
+
+
+def print_table2_demo(calibrations: dict[str, Calibration], config: SimulationConfig | None = None,
+                      seed: int = 101, file=None) -> ValidationReport:
+    """Print Table 2 on a simulated validation motion of the unit in ``config``.
+
+    The validation recording has the calibration recording's sensor (``config``) but the
+    "validation" motion and its own ``seed``; the simulator's true calibration is added as a
+    last row, showing how much of the remaining error the calibration causes.
+    """
+    recording, truth = simulate(replace(config or SimulationConfig(), motion="validation"), seed)
+    truth_calibration = Calibration.from_dict(truth.calibration_dict(), method="truth")
+    report = validation_table(recording, {**calibrations, "simulator truth": truth_calibration})
+    report.recording = f"simulated validation motion (seed {seed})"
+    print(report.to_text(), file=file or sys.stdout)
+    return report

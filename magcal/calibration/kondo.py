@@ -1,0 +1,186 @@
+"""The paper's methods (Kondo, Doki, Hirose): gyro-aided EKF magnetometer calibration.
+
+- Method 1 (paper eq. 9-10): 9 states ``[m, G, B]``, ``M = G m + B``, ``|m| = 1``.
+- Method 2 (paper eq. 11-14): 12 states, plus the gyro-to-magnetometer alignment. Estimated
+  as a multiplicative rotation error (singularity-free); the paper's Z-Y-Z angles are
+  reported from the result.
+
+The filter runs several passes over the recording: each pass starts from the previous
+estimates with their covariance inflated, until the parameters stop moving. The final
+pass's covariance gives the 1-sigma uncertainties.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+from ..errors import CalibrationRefused
+from ..geometry import zyz_deg
+from ..recording import Recording
+from . import _ekf_kernel as kernel
+from .model import Calibration
+
+DIVERGENCE = {
+    kernel.NOT_FINITE: ("non-finite-state", "the state became non-finite"),
+    kernel.NOT_POSITIVE_DEFINITE: ("covariance-not-positive-definite",
+                                   "the covariance lost positive definiteness"),
+    kernel.EXPLODING_INNOVATIONS: ("exploding-innovations",
+                                   "the innovations exploded (readings far from the model)"),
+    kernel.NONPHYSICAL_GAIN: ("nonphysical-sensitivity", "a sensitivity became zero or negative"),
+}
+HISTORY_POINTS = 400  # per pass: enough for the GUI's convergence plot
+
+
+@dataclass(frozen=True)
+class KondoSettings:
+    """Noise and iteration settings (the paper gives none; these are documented defaults).
+
+    ``gyro_noise`` (rad/s, 1 sigma) drives the process noise of the field direction,
+    ``q = gyro_noise^2 dt^2`` per axis. ``mag_noise`` (raw units, 1 sigma) is estimated from
+    the recording's second differences when ``None``. ``norm_noise`` is the 1-sigma of the
+    ``|m|^2 = 1`` pseudo-measurement (room fields vary by ~1 % along a segment's path).
+    """
+
+    gyro_noise: float = 0.02
+    mag_noise: float | None = None
+    norm_noise: float = 0.01
+    exact_propagation: bool = False  # the paper's first-order step m - Ts [w x] m
+    max_passes: int = 8
+    min_passes: int = 2
+    converged_sigma: float = 0.5  # stop when no parameter moved more than this many sigma
+    pass_inflation: float = 100.0  # covariance inflation of the parameters between passes
+    gate_probability: float = 1 - 1e-5  # innovation gate (chi-square, 4 dof) from pass 2 on
+    init_alignment_sigma_deg: float = 5.0
+    #: Measurement-noise inflation per pass when starting far away (``--init nominal``): gentle
+    #: first passes keep the linearisation valid while the estimates travel (annealing).
+    far_start_annealing: tuple[float, ...] = (300.0, 100.0, 30.0, 10.0, 3.0, 1.0)
+
+
+def estimate_mag_noise(mag: np.ndarray) -> np.ndarray:
+    """Per-axis 1-sigma noise from second differences (robust to the slow motion signal)."""
+    second = np.diff(mag, n=2, axis=0)
+    mad = np.median(np.abs(second - np.median(second, axis=0)), axis=0)
+    noise = 1.4826 * mad / np.sqrt(6.0)
+    quantum = 1.0 / np.sqrt(12.0)  # at least integer quantisation, for raw counts
+    return np.maximum(noise, min(quantum, 1e-3 * np.abs(mag).max()))
+
+
+def run_kondo(recording: Recording, method: int, sensitivity0: np.ndarray,
+              offset0: np.ndarray, *, init: str, init_sigma_rel: float,
+              far_start: bool = False, settings: KondoSettings = KondoSettings(),
+              alignment0: np.ndarray | None = None) -> Calibration:
+    """Estimate with method 1 or 2 from initial sensitivity and offset."""
+    with_alignment = method == 2
+    n_state = 12 if with_alignment else 9
+    gyr = np.ascontiguousarray(recording.gyr)
+    mag = np.ascontiguousarray(recording.mag)
+    dt = np.concatenate([[0.0], np.diff(recording.time)])
+    mag_noise = (np.full(3, settings.mag_noise) if settings.mag_noise
+                 else estimate_mag_noise(mag))
+    stride = max(1, len(recording) // HISTORY_POINTS)
+    alignment = np.eye(3) if alignment0 is None else np.array(alignment0, dtype=float)
+    params = np.concatenate([sensitivity0, offset0])  # G, B; the alignment is kept apart
+    scale = np.mean(sensitivity0)
+    sigma0 = np.concatenate([init_sigma_rel * sensitivity0, np.full(3, init_sigma_rel * scale),
+                             np.full(3 if with_alignment else 0,
+                                     np.radians(settings.init_alignment_sigma_deg))])
+    p_params = np.diag(sigma0 ** 2)
+    gate = np.inf
+    passes, history = [], []
+    annealing = settings.far_start_annealing if far_start else (1.0,)
+    gain_floor = 0.05 * np.asarray(sensitivity0, dtype=float)
+    max_passes = settings.max_passes + len(annealing) - 1
+    for n_pass in range(1, max_passes + 1):
+        inflation = annealing[min(n_pass, len(annealing)) - 1]
+        m0 = (mag[0] - params[3:6]) / params[:3]
+        x0 = np.concatenate([m0 / np.linalg.norm(m0), params, np.zeros(n_state - 9)])
+        p0 = np.zeros((n_state, n_state))
+        p0[:3, :3] = np.eye(3) * (0.5 if far_start and n_pass == 1 else 0.1) ** 2
+        p0[3:, 3:] = p_params
+        previous = np.concatenate([params, kernel.log_so3(alignment)])
+        out = kernel.ekf_pass(gyr, mag, dt, x0, p0, alignment, settings.gyro_noise ** 2,
+                              (inflation * mag_noise) ** 2, settings.norm_noise ** 2, gate,
+                              settings.exact_propagation, stride,
+                              gain_floor if inflation > 1.0 else np.zeros(3))
+        x, p, alignment, hist, sigma_hist, nis_sum, n_gated, residual_sq, status, at = out
+        if status != kernel.OK:
+            cause, what = DIVERGENCE[status]
+            raise CalibrationRefused(
+                f"method {method} diverged in pass {n_pass} at t = {recording.time[at]:.2f} s: "
+                f"{what}. Check that the recording is a calibration motion of this unit "
+                "(--init auto starts closer)", cause=cause)
+        params = x[3:9].copy()
+        current = np.concatenate([params, kernel.log_so3(alignment)])[:n_state - 3]
+        moved = float(np.max(np.abs(current - previous[:n_state - 3]) / np.sqrt(np.diag(p)[3:])))
+        history.append({"hist": hist, "sigma": sigma_hist})
+        passes.append({"pass": n_pass, "nis_mean": nis_sum / len(mag), "gated": int(n_gated),
+                       "innovation_rms": np.sqrt(residual_sq / len(mag)).tolist(),
+                       "max_change_sigma": moved})
+        p_params = p[3:, 3:] * settings.pass_inflation
+        if inflation > 1.0:
+            continue
+        gate = chi2.ppf(settings.gate_probability, df=4)
+        n_final = n_pass - len(annealing) + 1
+        if n_final >= settings.min_passes and moved < settings.converged_sigma:
+            break
+    else:
+        raise CalibrationRefused(
+            f"method {method} did not converge in {max_passes} passes from the "
+            f"{init} initial values (parameters still moving by {moved:.1f} sigma): "
+            "use --init auto, or record a longer motion about all three axes",
+            cause="no-convergence")
+    return _result(recording, method, x, p, alignment, history, passes, mag_noise, settings,
+                   init, sensitivity0, offset0)
+
+
+def _result(recording, method, x, p, alignment, history, passes, mag_noise, settings, init,
+            sensitivity0, offset0) -> Calibration:
+    sigma = np.sqrt(np.diag(p))
+    uncertainty = {"sensitivity": sigma[3:6].tolist(), "offset": sigma[6:9].tolist()}
+    if method == 2:
+        uncertainty["alignment_rotvec_deg"] = np.degrees(sigma[9:12]).tolist()
+        uncertainty["alignment_zyz_deg"] = _zyz_sigma(alignment, p[9:12, 9:12]).tolist()
+    return Calibration(
+        method=f"kondo-{method}", offset=x[6:9], soft_iron=np.diag(x[3:6]), alignment=alignment,
+        uncertainty=uncertainty, history=_history(recording, history, method),
+        diagnostics={"passes": passes, "mag_noise": mag_noise.tolist(), "init": init,
+                     "init_sensitivity": list(map(float, sensitivity0)),
+                     "init_offset": list(map(float, offset0)), "settings": asdict(settings),
+                     "innovation_rms": passes[-1]["innovation_rms"],
+                     "nis_mean": passes[-1]["nis_mean"], "gated": passes[-1]["gated"]})
+
+
+def _zyz_sigma(alignment: np.ndarray, cov_delta: np.ndarray) -> np.ndarray:
+    """1-sigma of the paper's Z-Y-Z angles, by a numerical Jacobian (huge near theta = 0,
+    which is the honest answer: there the angles are not separately determined)."""
+    base = zyz_deg(alignment)
+    jac = np.empty((3, 3))
+    eps = 1e-6
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = eps
+        diff = zyz_deg(alignment @ kernel.exp_so3(d)) - base
+        jac[:, i] = (diff + 180) % 360 - 180
+    jac /= eps
+    return np.sqrt(np.diag(jac @ cov_delta @ jac.T))
+
+
+def _history(recording: Recording, history: list[dict], method: int) -> dict:
+    """Convergence of every parameter over all passes, on a pass-continued time axis."""
+    t = recording.time - recording.time[0]
+    stride = max(1, len(recording) // HISTORY_POINTS)
+    times = np.concatenate([t[::stride][:len(h["hist"])] + i * (t[-1] + stride * recording.sample_period)
+                            for i, h in enumerate(history)])
+    hist = np.vstack([h["hist"] for h in history])
+    sig = np.vstack([h["sigma"] for h in history])
+    out = {"time_s": times, "pass": np.concatenate([np.full(len(h["hist"]), i + 1)
+                                                   for i, h in enumerate(history)]),
+           "sensitivity": hist[:, 0:3], "sensitivity_sigma": sig[:, 0:3],
+           "offset": hist[:, 3:6], "offset_sigma": sig[:, 3:6]}
+    if method == 2:
+        out["alignment_rotvec_deg"] = np.degrees(hist[:, 6:9])
+        out["alignment_rotvec_sigma_deg"] = np.degrees(sig[:, 6:9])
+    return out

@@ -1,0 +1,60 @@
+"""Quality numbers users know from today's tools, for any calibration.
+
+- ``field_norm_spread``: MotionCal's "variance", ``std|m| / mean|m|`` of the calibrated field.
+- ``residual_rms``: ArduPilot's "fitness", RMS of ``|m| - 1`` (fraction of the field).
+- ``gaps``: MotionCal-style coverage: the share of 100 nearly equal-area sphere regions (the
+  Voronoi cells of a 100-point golden-spiral lattice) that no calibrated field direction hits.
+- ``rotation_deg``: rotation seen about each body axis, ``integral |w_i| dt``.
+- ``excitation``: the rotation-axis spread (see :func:`rotation_axis_spread`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry import fibonacci_sphere
+from ..recording import Recording
+from .model import Calibration
+
+N_REGIONS = 100
+_REGIONS = fibonacci_sphere(N_REGIONS)
+
+
+def coverage_counts(directions: np.ndarray) -> np.ndarray:
+    """Samples per sphere region for unit (or any non-zero) direction rows."""
+    unit = directions / np.linalg.norm(directions, axis=1, keepdims=True)
+    nearest = np.argmax(unit @ _REGIONS.T, axis=1)
+    return np.bincount(nearest, minlength=N_REGIONS)
+
+
+def gaps_percent(directions: np.ndarray) -> float:
+    return float(100.0 * np.mean(coverage_counts(directions) == 0))
+
+
+def rotation_per_axis_deg(recording: Recording) -> np.ndarray:
+    dt = np.diff(recording.time)[:, None]
+    return np.degrees(np.sum(np.abs(recording.gyr[1:]) * dt, axis=0))
+
+
+def rotation_axis_spread(recording: Recording) -> np.ndarray:
+    """Eigenvalues (descending, rad^2) of ``sum(w w^T dt) / T``: how much rotation was seen
+    about each principal direction. One large and two tiny values is single-axis motion."""
+    dt = np.diff(recording.time)
+    w = recording.gyr[1:]
+    moment = (w * dt[:, None]).T @ w / max(recording.duration, 1e-9)
+    return np.sort(np.linalg.eigvalsh(moment))[::-1]
+
+
+def quality_numbers(recording: Recording, calibration: Calibration) -> dict:
+    m = calibration.apply(recording.mag)
+    norm = np.linalg.norm(m, axis=1)
+    return {
+        "samples": len(recording),
+        "duration_s": recording.duration,
+        "rate_hz": recording.rate_hz,
+        "residual_rms": float(np.sqrt(np.mean((norm - 1.0) ** 2))),
+        "field_norm_spread": float(np.std(norm) / np.mean(norm)),
+        "gaps_percent": gaps_percent(m),
+        "rotation_deg": rotation_per_axis_deg(recording).tolist(),
+        "rotation_axis_spread": rotation_axis_spread(recording).tolist(),
+    }

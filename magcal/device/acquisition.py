@@ -1,0 +1,364 @@
+"""Acquisition from a sensor unit: a reader thread on pyserial feeding a bounded ring buffer.
+
+Typical use (a Python prompt, the CLI, or a GUI polling on a timer)::
+
+    acq = Acquisition("/dev/ttyUSB0", "binary-v1")      # or Acquisition.simulated()
+    acq.start()                                        # opens the port; InputError if it cannot
+    acq.record_to("rec.csv")                           # optional: stream to disk
+    samples = acq.buffer.drain()                       # new samples since the last drain
+    acq.stats.samples, acq.stats.crc_errors            # counters (a consistent snapshot)
+    event = acq.events.get_nowait()                    # connected / disconnected / stopped
+    acq.stop()
+
+Time stamps (``time_s``, first sample at 0): ``binary-v1`` and ``csv`` carry a device clock,
+used as it is (unwrapped). ``motioncal`` lines carry none, so they are stamped
+``index / nominal rate``; when the stream stalls (the nominal clock falls more than
+``STALL_S`` behind the arrival clock) the clock is re-anchored to the arrival time, which shows
+as a gap in ``time_s`` rather than compressing the stall away. Arrival times
+(``time.monotonic()`` when the bytes were read) are kept in the buffer for latency checks.
+
+Thread-safety: all public methods may be called from any thread. The reader thread is the only
+one touching the port, the decoder and the writer. ``on_event`` callbacks run in the reader
+thread (or in the thread calling :meth:`start`): a GUI should rather poll :attr:`events`.
+No public call blocks longer than a read timeout (0.1 s) plus a thread join, except opening a
+network URL in :meth:`start`.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import threading
+import time
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import serial
+
+from ..errors import InputError
+from ..recording import Recording
+from ..sensors import SensorDescription
+from .protocols import DecoderStats, check_protocol, make_decoder, sensor_for_protocol
+from .writer import RecordingWriter
+
+READ_TIMEOUT_S = 0.1
+STALL_S = 0.5
+BUFFER_COLUMNS = 11  # time_s, gyr(3), acc(3), mag(3), arrival
+
+
+@dataclass(frozen=True)
+class DeviceEvent:
+    """``kind``: ``"connected"``, ``"disconnected"`` (the port failed or closed: ``cause`` says
+    why), ``"stopped"`` (:meth:`Acquisition.stop`) or ``"error"`` (e.g. the recording could not
+    be written)."""
+
+    kind: str
+    message: str
+    cause: str = ""
+    time: float = field(default_factory=time.monotonic)
+
+
+@dataclass(frozen=True)
+class AcquisitionStats:
+    samples: int = 0          # good samples received
+    rate_hz: float = 0.0      # achieved rate (arrival clock)
+    elapsed_s: float = 0.0    # since start()
+    crc_errors: int = 0
+    malformed: int = 0
+    dropped: int = 0          # seq gaps: samples the unit sent that never arrived
+    ignored: int = 0
+    bytes: int = 0
+    skipped_bytes: int = 0
+    truncated: int = 0
+    overruns: int = 0         # samples that left the ring buffer before anyone drained them
+
+    def as_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass
+class Samples:
+    """A block of samples in recording units; ``arrival`` is ``time.monotonic()`` at reading."""
+
+    time: np.ndarray
+    gyr: np.ndarray
+    acc: np.ndarray
+    mag: np.ndarray
+    arrival: np.ndarray
+
+    @classmethod
+    def from_table(cls, table: np.ndarray) -> "Samples":
+        return cls(table[:, 0], table[:, 1:4], table[:, 4:7], table[:, 7:10], table[:, 10])
+
+    def __len__(self) -> int:
+        return len(self.time)
+
+    def to_recording(self, meta: dict[str, str] | None = None) -> Recording:
+        return Recording(self.time, self.gyr, self.acc, self.mag, meta=dict(meta or {}))
+
+
+class SampleBuffer:
+    """A preallocated ring buffer of the latest ``capacity`` samples (thread-safe)."""
+
+    def __init__(self, capacity: int):
+        self.capacity = int(capacity)
+        self._data = np.zeros((self.capacity, BUFFER_COLUMNS))
+        self._lock = threading.Lock()
+        self.total = 0      # samples ever pushed
+        self._drained = 0   # total at the last drain
+        self.overruns = 0
+
+    def push(self, table: np.ndarray) -> None:
+        table = table[-self.capacity:]
+        n = len(table)
+        with self._lock:
+            start = self.total % self.capacity
+            first = min(n, self.capacity - start)
+            self._data[start:start + first] = table[:first]
+            self._data[:n - first] = table[first:]
+            self.total += n
+
+    def drain(self) -> Samples:
+        """Samples pushed since the last drain (the latest ``capacity`` if more)."""
+        with self._lock:
+            new = self.total - self._drained
+            self.overruns += max(0, new - self.capacity)
+            self._drained = self.total
+            return Samples.from_table(self._tail(min(new, self.capacity)))
+
+    def latest(self, n: int) -> Samples:
+        """The latest ``n`` samples (fewer at the start), oldest first; does not drain."""
+        with self._lock:
+            return Samples.from_table(self._tail(min(n, self.total, self.capacity)))
+
+    def clear(self) -> None:
+        with self._lock:
+            self.total = self._drained = self.overruns = 0
+
+    def _tail(self, n: int) -> np.ndarray:
+        end = self.total % self.capacity
+        index = np.arange(end - n, end) % self.capacity
+        return self._data[index]
+
+
+class NominalClock:
+    """``time_s`` for protocols without a device clock: index / rate, re-anchored on stalls."""
+
+    def __init__(self, rate_hz: float, stall_s: float = STALL_S):
+        self.period = 1.0 / rate_hz
+        self.stall_s = stall_s
+        self._origin: float | None = None
+        self._last = -self.period
+
+    def stamp(self, n: int, arrival: float) -> np.ndarray:
+        if self._origin is None:
+            self._origin = arrival - (n - 1) * self.period
+        times = self._last + self.period * np.arange(1, n + 1)
+        behind = (arrival - self._origin) - times[-1]
+        if behind > self.stall_s:
+            times += behind
+        self._last = float(times[-1])
+        return times
+
+
+class Acquisition:
+    """Streams samples from a unit on ``port`` (a device path or any pyserial URL).
+
+    ``protocol`` defaults to the sensor description's; ``sensor`` (a SensorDescription) to the
+    shipped description for the protocol; ``rate_hz`` (the nominal rate, used to stamp text
+    protocols) to the description's. :meth:`start` after a disconnect reconnects: the buffer,
+    the counters and the time base restart.
+    """
+
+    def __init__(self, port: str, protocol: str | None = None,
+                 sensor: SensorDescription | None = None, *, rate_hz: float | None = None,
+                 baudrate: int = 115200, buffer_seconds: float = 120.0,
+                 on_event: Callable[[DeviceEvent], None] | None = None):
+        self.protocol = protocol or (sensor.protocol if sensor else "binary-v1")
+        check_protocol(self.protocol)
+        self.sensor = sensor or sensor_for_protocol(self.protocol)
+        self.port = str(port)
+        self.rate_hz = float(rate_hz or self.sensor.rate_hz)
+        self.baudrate = baudrate
+        self.buffer = SampleBuffer(max(1, int(buffer_seconds * self.rate_hz)))
+        self.events: queue.Queue[DeviceEvent] = queue.Queue()
+        self.on_event = on_event
+        self.emulator = None  # the EmulatedUnit this acquisition owns (see simulated())
+        self._lock = threading.RLock()  # guards decoder, counters and writer
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._writer: RecordingWriter | None = None
+        self._reset()
+
+    @classmethod
+    def simulated(cls, protocol: str = "binary-v1", rate_hz: float | None = None,
+                  **unit_options) -> "Acquisition":
+        """An acquisition from a new :class:`EmulatedUnit` (real pty + pyserial); stopping
+        the acquisition stops the unit. ``unit_options`` go to EmulatedUnit."""
+        from .emulator import EmulatedUnit
+        unit = EmulatedUnit(protocol, rate_hz, **unit_options).start()
+        acq = cls(unit.port, protocol, unit.sensor, rate_hz=unit.rate_hz)
+        acq.emulator = unit
+        return acq
+
+    # -- control ----------------------------------------------------------------------------
+    def start(self) -> None:
+        """Open the port and start reading; raises InputError when the port cannot be opened."""
+        if self.running:
+            return
+        self._reset()
+        self._serial = open_port(self.port, self.baudrate)
+        self._stop.clear()
+        self._started = time.monotonic()
+        self._thread = threading.Thread(target=self._run, name=f"acquisition {self.port}",
+                                        daemon=True)
+        self._thread.start()
+        self._emit("connected", f"reading {self.protocol} from {self.port}")
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop reading, close the port and any recording; also stops an owned emulator."""
+        self._stop.set()
+        if self._thread:
+            self._thread.join(timeout)
+        if self.emulator:
+            self.emulator.stop()
+
+    @property
+    def running(self) -> bool:
+        return bool(self._thread and self._thread.is_alive())
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Wait for the reader to end (disconnect or stop); True when it has."""
+        if self._thread:
+            self._thread.join(timeout)
+        return not self.running
+
+    def __enter__(self) -> "Acquisition":
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # -- recording --------------------------------------------------------------------------
+    def record_to(self, path: str | Path, meta: dict | None = None) -> RecordingWriter:
+        """Stream every sample from now on to ``path`` (see :mod:`magcal.device.writer`)."""
+        writer = RecordingWriter(path, {**self.recording_meta(), **(meta or {})})
+        with self._lock:
+            previous, self._writer = self._writer, writer
+        if previous:
+            previous.close(self.stats.as_dict(), "replaced by a new recording")
+        return writer
+
+    def stop_recording(self) -> None:
+        with self._lock:
+            writer, self._writer = self._writer, None
+        if writer:
+            writer.close(self.stats.as_dict(), "stopped")
+
+    def recording_meta(self) -> dict[str, object]:
+        time_base = ("device clock" if self._decoder.has_device_time else
+                     f"sample index / nominal rate, re-anchored after stalls over {STALL_S} s")
+        return {"port": self.port, "protocol": self.protocol, "sensor": self.sensor.id,
+                "model": self.sensor.model, "mag_unit": self.sensor.mag_unit,
+                "rate_hz": self.rate_hz, "time_base": time_base}
+
+    # -- state ------------------------------------------------------------------------------
+    @property
+    def stats(self) -> AcquisitionStats:
+        with self._lock:
+            counts: DecoderStats = self._decoder.stats
+            span = self._last_arrival - self._first_arrival
+            rate = (self._samples - 1) / span if self._samples > 1 and span > 0 else 0.0
+            elapsed = time.monotonic() - self._started if self._started else 0.0
+            return AcquisitionStats(
+                samples=self._samples, rate_hz=rate, elapsed_s=elapsed,
+                crc_errors=counts.crc_errors, malformed=counts.malformed,
+                dropped=counts.dropped, ignored=counts.ignored, bytes=counts.bytes,
+                skipped_bytes=counts.skipped_bytes, truncated=counts.truncated,
+                overruns=self.buffer.overruns)
+
+    def _reset(self) -> None:
+        with self._lock:
+            self._decoder = make_decoder(self.protocol, self.sensor)
+            self._clock = NominalClock(self.rate_hz)
+            self._samples = 0
+            self._first_arrival = self._last_arrival = 0.0
+            self._started = 0.0
+        self.buffer.clear()
+
+    def _emit(self, kind: str, message: str, cause: str = "") -> None:
+        event = DeviceEvent(kind, message, cause)
+        self.events.put(event)
+        if self.on_event:
+            self.on_event(event)
+
+    # -- reader thread ----------------------------------------------------------------------
+    def _run(self) -> None:
+        cause = ""
+        try:
+            while not self._stop.is_set():
+                data = self._serial.read(self._serial.in_waiting or 1)
+                if data:
+                    self._ingest(data, time.monotonic())
+                self._tick_writer()
+        except (serial.SerialException, OSError) as exc:
+            cause = f"the port closed or failed ({exc}): is the unit unplugged or switched off?"
+        finally:
+            with self._lock:
+                self._decoder.finish()
+            self._serial.close()
+            ended = f"disconnected: {cause}" if cause else "stopped"
+            self._close_writer(ended)
+            if cause:
+                self._emit("disconnected", f"{self.port} disconnected", cause)
+            else:
+                self._emit("stopped", f"stopped reading {self.port}")
+
+    def _ingest(self, data: bytes, arrival: float) -> None:
+        with self._lock:
+            rows = self._decoder.feed(data)
+            if not len(rows):
+                return
+            if not self._decoder.has_device_time:
+                rows[:, 0] = self._clock.stamp(len(rows), arrival)
+            if not self._samples:
+                self._first_arrival = arrival
+            self._samples += len(rows)
+            self._last_arrival = arrival
+            if self._writer:
+                self._writer.write(rows)
+        self.buffer.push(np.column_stack([rows, np.full(len(rows), arrival)]))
+
+    def _tick_writer(self) -> None:
+        with self._lock:
+            writer = self._writer
+            if not writer:
+                return
+            try:
+                writer.tick(self.stats.as_dict())
+                return
+            except OSError as exc:
+                self._writer, cause = None, str(exc)
+        self._emit("error", f"recording to {writer.path} failed: the disk is full or gone?", cause)
+
+    def _close_writer(self, ended: str) -> None:
+        with self._lock:
+            writer, self._writer = self._writer, None
+        if writer:
+            writer.close(self.stats.as_dict(), ended)
+
+
+def open_port(port: str, baudrate: int = 115200) -> serial.SerialBase:
+    """Open a serial port or pyserial URL for reading, with one clear error if impossible."""
+    try:
+        ser = serial.serial_for_url(port, baudrate=baudrate, timeout=READ_TIMEOUT_S)
+    except (serial.SerialException, ValueError, OSError) as exc:
+        reason = os.strerror(exc.errno) if getattr(exc, "errno", None) else str(exc)
+        raise InputError(f"cannot open port {port} ({reason}): check the device path or URL "
+                         "(magcal ports lists serial ports; type virtual ports such as "
+                         "/dev/pts/N)") from None
+    ser.reset_input_buffer()  # start with fresh samples, not what queued before we opened
+    return ser

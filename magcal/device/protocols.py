@@ -1,0 +1,355 @@
+"""Sensor-unit wire protocols (CONTRACTS.md section 5): incremental decoders and encoders.
+
+A decoder is fed bytes in chunks of any size and returns the samples those bytes complete, as
+an ``(n, 10)`` array of rows ``[device_time_s, gx, gy, gz, ax, ay, az, mx, my, mz]`` in
+recording units: rad/s, m/s^2 and the sensor description's magnetometer unit. It never raises
+on bad bytes: it resynchronises, and counts every problem in :class:`DecoderStats`.
+
+``device_time_s`` starts at 0 with the first sample for protocols that carry a device clock
+(``binary-v1``'s ``t_us``, unwrapped across its 32-bit overflow; the ``csv`` protocol's
+``time_s``); it is NaN for ``motioncal``, which has none (the acquisition stamps those).
+
+Encoders do the reverse, one ``bytes`` object per sample, so that the emulator can drop,
+corrupt or interleave garbage frame by frame.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from binascii import crc_hqx
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from ..sensors import DEFAULT_SENSOR, SensorDescription, available_sensors, load_sensor
+
+PROTOCOLS = ("binary-v1", "motioncal", "csv")
+ROW_WIDTH = 10  # device time + 9 sensor values
+
+SYNC = b"\xa5\x5a"
+FRAME_LEN = 30
+PAYLOAD_LEN = 24
+FRAME_TYPE = 0x01
+_HEADER = struct.Struct("<BBHI9h")  # len, type, seq, t_us, 9 x i16 (bytes 2..27)
+_CRC = struct.Struct("<H")
+_I16 = (-32768, 32767)
+
+
+def crc16_ccitt_false(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF): binascii's CRC-CCITT from 0xFFFF."""
+    return crc_hqx(data, 0xFFFF)
+
+
+@dataclass
+class DecoderStats:
+    frames: int = 0         # good samples decoded
+    crc_errors: int = 0     # binary frames with a valid header but a wrong CRC
+    malformed: int = 0      # lines that do not parse, bad headers, repeated or backward frames
+    dropped: int = 0        # samples missing according to the sequence counter (seq gaps)
+    ignored: int = 0        # well-formed lines that carry no new sample (CSV header, Uni: after Raw:)
+    bytes: int = 0          # bytes received
+    skipped_bytes: int = 0  # bytes outside any good frame (garbage, bad frames)
+    truncated: int = 0      # 1 when the stream ended inside a frame
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+
+def sensor_for_protocol(protocol: str) -> SensorDescription:
+    """The shipped description for a protocol (the paper's unit first)."""
+    check_protocol(protocol)
+    for sensor_id in [DEFAULT_SENSOR, *available_sensors()]:
+        sensor = load_sensor(sensor_id)
+        if sensor.protocol == protocol:
+            return sensor
+    return load_sensor(DEFAULT_SENSOR)  # csv carries physical units: any description will do
+
+
+def check_protocol(protocol: str) -> None:
+    if protocol not in PROTOCOLS:
+        raise InputError(f"unknown protocol '{protocol}': use one of {', '.join(PROTOCOLS)}")
+
+
+def _scale_vector(sensor: SensorDescription) -> np.ndarray:
+    """Physical units per count for gyr, acc, mag (recording column order)."""
+    return np.repeat([sensor.gyro_rad_s_per_lsb, sensor.accel_m_s2_per_lsb,
+                      1.0 / sensor.mag_lsb_per_unit], 3)
+
+
+class Decoder:
+    """Base class: keeps the unfinished tail of the stream between :meth:`feed` calls."""
+
+    protocol = ""
+    has_device_time = False
+
+    def __init__(self, sensor: SensorDescription | None = None):
+        self.sensor = sensor or sensor_for_protocol(self.protocol)
+        self.stats = DecoderStats()
+        self._buf = bytearray()
+        self._scale = np.ones(9)  # physical units per wire unit, recording column order
+
+    def feed(self, data: bytes) -> np.ndarray:
+        self.stats.bytes += len(data)
+        self._buf += data
+        rows = self._decode()
+        self.stats.frames += len(rows)
+        table = np.array(rows, dtype=float).reshape(-1, ROW_WIDTH)
+        table[:, 1:] *= self._scale
+        return table
+
+    def finish(self) -> None:
+        """The stream has ended: count an unfinished frame as truncated."""
+        if self._buf.strip(b"\r\n"):
+            self.stats.truncated += 1
+            self.stats.skipped_bytes += len(self._buf)
+        self._buf.clear()
+
+    def _decode(self) -> list[tuple]:
+        raise NotImplementedError
+
+
+class BinaryV1Decoder(Decoder):
+    """The lab unit's 30-byte frame; a bad header or CRC resynchronises one byte further."""
+
+    protocol = "binary-v1"
+    has_device_time = True
+
+    def __init__(self, sensor: SensorDescription | None = None):
+        super().__init__(sensor)
+        self._scale = _scale_vector(self.sensor)
+        self._last_seq: int | None = None
+        self._last_t_us = 0
+        self._elapsed_us = 0
+
+    def _decode(self) -> list[tuple]:
+        buf, stats, rows, pos = self._buf, self.stats, [], 0
+        while True:
+            start = buf.find(SYNC, pos)
+            if start < 0:  # keep a trailing 0xA5: it may be the first half of a sync
+                keep_from = len(buf) - 1 if buf.endswith(SYNC[:1]) else len(buf)
+                stats.skipped_bytes += keep_from - pos
+                pos = keep_from
+                break
+            stats.skipped_bytes += start - pos
+            pos = start
+            if not _header_plausible(buf[pos + 2:pos + 4]):
+                stats.malformed += 1
+            elif len(buf) - pos < FRAME_LEN:
+                break
+            elif crc16_ccitt_false(buf[pos + 2:pos + 28]) != _CRC.unpack_from(buf, pos + 28)[0]:
+                stats.crc_errors += 1
+            else:
+                row = self._row(*_HEADER.unpack_from(buf, pos + 2)[2:])
+                if row is not None:
+                    rows.append(row)
+                pos += FRAME_LEN
+                continue
+            stats.skipped_bytes += 1
+            pos += 1
+        del buf[:pos]
+        return rows
+
+    def _row(self, seq: int, t_us: int, *counts: int) -> tuple | None:
+        if self._last_seq is not None:
+            step = (seq - self._last_seq) & 0xFFFF
+            tick = (t_us - self._last_t_us) & 0xFFFFFFFF
+            if step == 0 or tick == 0:  # a repeated frame would break strictly increasing time
+                self.stats.malformed += 1
+                return None
+            self.stats.dropped += step - 1
+            self._elapsed_us += tick
+        self._last_seq, self._last_t_us = seq, t_us
+        return (self._elapsed_us * 1e-6, *counts)
+
+
+def _header_plausible(length_and_type: bytes) -> bool:
+    """The bytes after a sync (possibly not all received yet) could start a v1 frame."""
+    return bytes((PAYLOAD_LEN, FRAME_TYPE)).startswith(length_and_type)
+
+
+class _LineDecoder(Decoder):
+    """Text protocols: one sample per line; CR, LF and CRLF all end a line."""
+
+    MAX_LINE = 512  # longer without a line end: binary noise, drop it
+
+    def _decode(self) -> list[tuple]:
+        lines = bytes(self._buf).splitlines()
+        tail = b"" if self._buf.endswith((b"\r", b"\n")) or not lines else lines.pop()
+        if len(tail) > self.MAX_LINE:
+            self.stats.malformed += 1
+            self.stats.skipped_bytes += len(tail)
+            tail = b""
+        self._buf = bytearray(tail)
+        rows = []
+        for line in lines:
+            if line.strip():
+                row = self._parse(line.strip())
+                if row is not None:
+                    rows.append(row)
+        return rows
+
+    def _reject(self, line: bytes) -> None:
+        self.stats.malformed += 1
+        self.stats.skipped_bytes += len(line)
+
+    def _parse(self, line: bytes):
+        raise NotImplementedError
+
+
+def _numbers(fields: list[bytes], parse) -> list | None:
+    try:
+        values = [parse(f) for f in fields]
+    except ValueError:
+        return None
+    return values if all(math.isfinite(v) for v in values) else None
+
+
+class MotionCalDecoder(_LineDecoder):
+    """``Raw:`` (counts, scaled by the description) or ``Uni:`` (m/s^2, rad/s, uT) lines.
+
+    MotionCal sketches may send both kinds for each sample: the decoder keeps the kind it sees
+    first and counts the other as ignored, so no sample is counted twice.
+    """
+
+    protocol = "motioncal"
+    _KINDS = {b"Raw": int, b"Uni": float}
+
+    def __init__(self, sensor: SensorDescription | None = None):
+        super().__init__(sensor)
+        self._scales = {b"Raw": _scale_vector(self.sensor), b"Uni": np.ones(9)}
+        self._kind: bytes | None = None
+
+    def _parse(self, line: bytes):
+        kind, _, body = line.partition(b":")
+        fields = body.split(b",")
+        values = _numbers(fields, self._KINDS[kind]) if kind in self._KINDS and len(fields) == 9 else None
+        if values is None:
+            return self._reject(line)
+        if self._kind is None:
+            self._kind, self._scale = kind, self._scales[kind]
+        if kind != self._kind:
+            self.stats.ignored += 1
+            return None
+        return (math.nan, *values[3:6], *values[0:3], *values[6:9])  # acc, gyr -> gyr, acc
+
+
+class CsvDecoder(_LineDecoder):
+    """``time_s,gyr(3),acc(3),mag(3)`` lines in recording units; a header line is ignored."""
+
+    protocol = "csv"
+    has_device_time = True
+
+    def __init__(self, sensor: SensorDescription | None = None):
+        super().__init__(sensor)
+        self._first_time: float | None = None
+        self._last_time = -math.inf
+
+    def _parse(self, line: bytes):
+        if line.startswith((b"#", b"time_s")):
+            self.stats.ignored += 1
+            return None
+        fields = line.split(b",")
+        values = _numbers(fields, float) if len(fields) == ROW_WIDTH else None
+        if values is None or values[0] <= self._last_time:
+            return self._reject(line)
+        self._last_time = values[0]
+        if self._first_time is None:
+            self._first_time = values[0]
+        return (values[0] - self._first_time, *values[1:])
+
+
+class Encoder:
+    """Samples (recording units) to wire frames; also makes the faults the emulator injects."""
+
+    protocol = ""
+
+    def __init__(self, sensor: SensorDescription | None = None):
+        self.sensor = sensor or sensor_for_protocol(self.protocol)
+
+    def encode(self, time_s, gyr, acc, mag) -> list[bytes]:
+        raise NotImplementedError
+
+    def corrupt(self, frame: bytes) -> bytes:
+        """A damaged copy of a frame that a decoder must reject (text: a broken separator)."""
+        return frame.replace(b",", b";", 1)
+
+    def garbage(self, rng: np.random.Generator) -> bytes:
+        """Line noise: a line of random bytes (text protocols keep their line framing)."""
+        junk = rng.integers(0, 256, rng.integers(1, 40), dtype=np.uint8).tobytes()
+        return junk.replace(b"\r", b"").replace(b"\n", b"") + b"\n"
+
+    def _counts(self, gyr, acc, mag) -> np.ndarray:
+        values = np.hstack([np.atleast_2d(gyr), np.atleast_2d(acc), np.atleast_2d(mag)])
+        return np.rint(values / _scale_vector(self.sensor)).astype(np.int64)
+
+
+class BinaryV1Encoder(Encoder):
+    protocol = "binary-v1"
+
+    def __init__(self, sensor: SensorDescription | None = None, first_seq: int = 0,
+                 first_t_us: int = 0):
+        super().__init__(sensor)
+        self.seq = first_seq
+        self._t0_us = first_t_us
+
+    def encode(self, time_s, gyr, acc, mag) -> list[bytes]:
+        counts = np.clip(self._counts(gyr, acc, mag), *_I16)
+        t_us = (np.rint(np.asarray(time_s) * 1e6).astype(np.int64) + self._t0_us) & 0xFFFFFFFF
+        frames = []
+        for t, c in zip(np.atleast_1d(t_us).tolist(), counts.tolist()):
+            body = _HEADER.pack(PAYLOAD_LEN, FRAME_TYPE, self.seq & 0xFFFF, t, *c)
+            frames.append(SYNC + body + _CRC.pack(crc16_ccitt_false(body)))
+            self.seq += 1
+        return frames
+
+    def corrupt(self, frame: bytes) -> bytes:
+        return frame[:-2] + bytes([frame[-2] ^ 0xFF, frame[-1]])
+
+    def garbage(self, rng: np.random.Generator) -> bytes:
+        return rng.integers(0, 256, rng.integers(1, 40), dtype=np.uint8).tobytes()
+
+
+class MotionCalEncoder(Encoder):
+    protocol = "motioncal"
+
+    def __init__(self, sensor: SensorDescription | None = None, kind: str = "Raw",
+                 line_end: bytes = b"\r\n"):
+        super().__init__(sensor)
+        self.kind, self.line_end = kind, line_end
+
+    def encode(self, time_s, gyr, acc, mag) -> list[bytes]:
+        if self.kind == "Raw":
+            g, a, m = np.split(self._counts(gyr, acc, mag), 3, axis=1)
+            fmt = "{:d}"
+        else:
+            g, a, m = np.atleast_2d(gyr), np.atleast_2d(acc), np.atleast_2d(mag)
+            fmt = "{:.6g}"
+        table = np.hstack([a, g, m]).tolist()
+        return [(f"{self.kind}:" + ",".join(fmt.format(v) for v in row)).encode() + self.line_end
+                for row in table]
+
+
+class CsvEncoder(Encoder):
+    protocol = "csv"
+
+    def encode(self, time_s, gyr, acc, mag) -> list[bytes]:
+        table = np.hstack([np.reshape(time_s, (-1, 1)), np.atleast_2d(gyr), np.atleast_2d(acc),
+                           np.atleast_2d(mag)])
+        return [(f"{row[0]:.6f}," + ",".join(f"{v:.7g}" for v in row[1:]) + "\n").encode()
+                for row in table.tolist()]
+
+
+_DECODERS = {c.protocol: c for c in (BinaryV1Decoder, MotionCalDecoder, CsvDecoder)}
+_ENCODERS = {c.protocol: c for c in (BinaryV1Encoder, MotionCalEncoder, CsvEncoder)}
+
+
+def make_decoder(protocol: str, sensor: SensorDescription | None = None) -> Decoder:
+    check_protocol(protocol)
+    return _DECODERS[protocol](sensor)
+
+
+def make_encoder(protocol: str, sensor: SensorDescription | None = None, **options) -> Encoder:
+    check_protocol(protocol)
+    return _ENCODERS[protocol](sensor, **options)

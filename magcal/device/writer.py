@@ -1,0 +1,109 @@
+"""Streaming recording writer: samples reach the disk as they arrive.
+
+The file is the recording contract's CSV (CONTRACTS.md section 2) with the recorder's metadata
+as leading ``# key: value`` comment lines (which :func:`magcal.recording.load_recording` keeps
+in ``Recording.meta``). Error counts are only known at the end, so they live in a side file
+``REC.csv.meta.json``, rewritten atomically at every flush and at close.
+
+Rows are written whole with one unbuffered ``write`` per flush, at least once a second: a
+crash or an unplugged cable leaves a recording that loads, holding everything flushed.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..errors import InputError
+from ..recording import ACC, GYR, MAG, TIME, write_atomic
+
+FLUSH_INTERVAL_S = 0.5
+_FORMAT = ["%.6f"] + ["%.10g"] * 9  # time to the microsecond, sensors at full precision
+
+
+def utc_now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def meta_path_for(path: str | Path) -> Path:
+    path = Path(path)
+    return path.with_name(path.name + ".meta.json")
+
+
+class RecordingWriter:
+    """Append ``(n, 10)`` rows ``time_s, gyr, acc, mag``; call :meth:`tick` regularly.
+
+    Not thread-safe by itself: one thread writes (the acquisition's reader thread).
+    """
+
+    def __init__(self, path: str | Path, meta: dict[str, object],
+                 flush_interval_s: float = FLUSH_INTERVAL_S):
+        self.path = Path(path)
+        if self.path.suffix == ".gz":
+            raise InputError(f"{self.path}: recordings are streamed as plain CSV; record to "
+                             f"{self.path.with_suffix('')} and compress it afterwards")
+        self.meta_path = meta_path_for(self.path)
+        self.meta = {"source": "magcal record", "software": f"magcal {__version__}",
+                     "started_utc": utc_now(), **meta}
+        self.samples = 0
+        self.first_time = self.last_time = float("nan")
+        self.flush_interval_s = flush_interval_s
+        self._pending: list[str] = []
+        self._last_flush = time.monotonic()
+        self.closed = False
+        try:
+            self._file = open(self.path, "wb", buffering=0)
+        except OSError as exc:
+            raise InputError(f"cannot write {self.path} ({exc.strerror or exc}): "
+                             "choose a writable output path") from None
+        header = "".join(f"# {k}: {v}\n" for k, v in self.meta.items())
+        header += f"# errors: see {self.meta_path.name}\n"
+        header += ",".join([TIME, *GYR, *ACC, *MAG]) + "\n"
+        self._file.write(header.encode())
+        self._write_side_file({})
+
+    def write(self, rows: np.ndarray) -> None:
+        if not len(rows):
+            return
+        text = io.StringIO()
+        np.savetxt(text, rows[:, :10], delimiter=",", fmt=_FORMAT)
+        self._pending.append(text.getvalue())
+        if not self.samples:
+            self.first_time = float(rows[0, 0])
+        self.samples += len(rows)
+        self.last_time = float(rows[-1, 0])
+
+    def tick(self, status: dict) -> None:
+        """Flush when the flush interval has passed; ``status`` goes into the side file."""
+        if time.monotonic() - self._last_flush >= self.flush_interval_s:
+            self.flush(status)
+
+    def flush(self, status: dict) -> None:
+        if self._pending:
+            self._file.write("".join(self._pending).encode())
+            self._pending.clear()
+            os.fsync(self._file.fileno())
+        self._write_side_file(status)
+        self._last_flush = time.monotonic()
+
+    def close(self, status: dict, ended: str) -> None:
+        """Final flush; ``ended`` says why (``"stopped"``, ``"disconnected: ..."``)."""
+        if self.closed:
+            return
+        self.flush({**status, "ended": ended})
+        self._file.close()
+        self.closed = True
+
+    def _write_side_file(self, status: dict) -> None:
+        duration = self.last_time - self.first_time if self.samples > 1 else 0.0
+        side = {"format": "magcal-recording-meta", "recording": self.path.name, **self.meta,
+                "samples": self.samples, "duration_s": round(duration, 6),
+                "updated_utc": utc_now(), "ended": None, **status}
+        write_atomic(self.meta_path, json.dumps(side, indent=1) + "\n")
