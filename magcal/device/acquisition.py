@@ -305,7 +305,7 @@ class Acquisition:
                     self._ingest(data, time.monotonic())
                 self._tick_writer()
         except (serial.SerialException, OSError) as exc:
-            cause = f"the port closed or failed ({exc}): is the unit unplugged or switched off?"
+            cause = str(exc) or type(exc).__name__
         finally:
             with self._lock:
                 self._decoder.finish()
@@ -313,7 +313,8 @@ class Acquisition:
             ended = f"disconnected: {cause}" if cause else "stopped"
             self._close_writer(ended)
             if cause:
-                self._emit("disconnected", f"{self.port} disconnected", cause)
+                self._emit("disconnected", f"{self.port} disconnected ({cause}): check the "
+                           "cable and the unit's power, then reconnect", cause)
             else:
                 self._emit("stopped", f"stopped reading {self.port}")
 

@@ -85,25 +85,26 @@ class RecordingWriter:
         if time.monotonic() - self._last_flush >= self.flush_interval_s:
             self.flush(status)
 
-    def flush(self, status: dict) -> None:
+    def flush(self, status: dict, ended: str | None = None) -> None:
         if self._pending:
             self._file.write("".join(self._pending).encode())
             self._pending.clear()
             os.fsync(self._file.fileno())
-        self._write_side_file(status)
+        self._write_side_file(status, ended)
         self._last_flush = time.monotonic()
 
     def close(self, status: dict, ended: str) -> None:
         """Final flush; ``ended`` says why (``"stopped"``, ``"disconnected: ..."``)."""
         if self.closed:
             return
-        self.flush({**status, "ended": ended})
+        self.flush(status, ended)
         self._file.close()
         self.closed = True
 
-    def _write_side_file(self, status: dict) -> None:
+    def _write_side_file(self, status: dict, ended: str | None = None) -> None:
+        """``ended`` stays null while recording: a null after the fact means a crash."""
         duration = self.last_time - self.first_time if self.samples > 1 else 0.0
         side = {"format": "magcal-recording-meta", "recording": self.path.name, **self.meta,
                 "samples": self.samples, "duration_s": round(duration, 6),
-                "updated_utc": utc_now(), "ended": None, **status}
+                "updated_utc": utc_now(), "ended": ended, "acquisition": status}
         write_atomic(self.meta_path, json.dumps(side, indent=1) + "\n")
