@@ -113,16 +113,21 @@ class ValidationReport:
         if self.rows:
             width = max(len(r.name) for r in self.rows) + 2
             lines.append(f"{'':{width}}{'heading RMSE':>14}{'inclination RMSE':>18}"
-                         f"{'offset':>9}")
+                         f"{'offset':>14}")
             lines += [f"{r.name:{width}}{r.heading_rmse_deg:>10.2f} deg"
-                      f"{r.inclination_rmse_deg:>14.2f} deg{r.heading_offset_deg:>9.1f}"
+                      f"{r.inclination_rmse_deg:>14.2f} deg{r.heading_offset_deg:>10.1f} deg"
                       for r in self.rows]
         lines.append("Reference-free consistency (calibrated field; still periods for the dip):")
         width = max(len(c.name) for c in self.consistency) + 2
-        lines.append(f"{'':{width}}{'|m| spread':>11}{'dip mean':>10}{'dip spread':>12}")
-        lines += [f"{c.name:{width}}{c.field_norm_spread_pct:>9.2f} %"
-                  f"{c.dip_mean_deg:>8.2f} d{c.dip_spread_deg:>10.2f} d" for c in self.consistency]
+        lines.append(f"{'':{width}}{'|m| spread':>11}{'dip mean':>12}{'dip spread':>12}")
+        lines += [f"{c.name:{width}}{c.field_norm_spread_pct:>9.2f} %{_deg(c.dip_mean_deg, 12)}"
+                  f"{_deg(c.dip_spread_deg, 12)}" for c in self.consistency]
         return "\n".join(lines + self.notes)
+
+
+def _deg(value: float, width: int) -> str:
+    """An angle for the text table; "n/a" when undefined (no still samples)."""
+    return f"{value:.2f} deg".rjust(width) if np.isfinite(value) else "n/a".rjust(width)
 
 
 def _finite_or_none(value):
