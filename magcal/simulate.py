@@ -33,7 +33,7 @@ _F = (0.40, 0.40, 0.35)
 MOTIONS: dict[str, list[Phase]] = {
     # Hold still, then back and forth about x, y, z in turn, then all three together.
     "calibration": [(1, (70, 0, 0), _F), (1, (0, 60, 0), _F), (1, (0, 0, 80), _F),
-                    (1.75, (50, 45, 70), (0.31, 0.43, 0.23))],
+                    (1.75, (90, 70, 170), (0.31, 0.43, 0.23))],
     # A second, different motion for validating posture (slower, heading wanders).
     "validation": [(1, (35, 30, 100), (0.21, 0.27, 0.07)), (1, (55, 20, 60), (0.33, 0.17, 0.11))],
     # Degenerate motions the excitation check must refuse.

@@ -120,16 +120,20 @@ def ekf_pass(gyr, mag, dt, x0, p0, alignment0, q_field, r_mag, r_norm, gate_nis,
             if window_nis / NIS_WINDOW > NIS_EXPLODED:
                 return x, p, alignment, history, sigma_history, nis_sum, n_gated, residual_sq, EXPLODING_INNOVATIONS, k
             window_nis = 0.0
+        r_used = r
         if nis > gate_nis:
+            # An outlier (local disturbance): down-weight it rather than skip it, so that the
+            # field state keeps being corrected and one bad stretch cannot cascade.
             n_gated += 1
-        else:
-            gain = pht @ s_inv
-            x += gain @ innovation
-            joseph = eye - gain @ h
-            p = joseph @ p @ joseph.T + gain @ r @ gain.T
-            if with_alignment:
-                alignment = alignment @ exp_so3(x[9:12])
-                x[9:12] = 0.0
+            r_used = r * (nis / gate_nis)
+            s_inv = np.linalg.inv(h @ pht + r_used)
+        gain = pht @ s_inv
+        x += gain @ innovation
+        joseph = eye - gain @ h
+        p = joseph @ p @ joseph.T + gain @ r_used @ gain.T
+        if with_alignment:
+            alignment = alignment @ exp_so3(x[9:12])
+            x[9:12] = 0.0
         p = 0.5 * (p + p.T)
         # --- divergence checks
         for i in range(n_state):

@@ -35,13 +35,18 @@ def fit_ellipsoid(mag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     scatter = design @ design.T
     s11, s12, s22 = scatter[:6, :6], scatter[:6, 6:], scatter[6:, 6:]
     s22_inv_s21 = np.linalg.lstsq(s22, s12.T, rcond=None)[0]
-    values, vectors = eig(np.linalg.solve(_constraint_matrix(), s11 - s12 @ s22_inv_s21))
-    values = values.real
-    if not np.any(values > 0):
+    constraint = _constraint_matrix()
+    values, vectors = eig(np.linalg.solve(constraint, s11 - s12 @ s22_inv_s21))
+    vectors = vectors.real
+    # The ellipsoid is the eigenvector satisfying the constraint v^T C v > 0 (Li & Griffiths
+    # show there is one; its eigenvalue is the residual, zero for noise-free data).
+    admissible = np.einsum("ij,ik,kj->j", vectors, constraint, vectors) > 0
+    if not admissible.any():
         raise CalibrationRefused(
             "the magnetometer readings do not span an ellipsoid (too little rotation): "
             "rotate the segment through more orientations", cause="degenerate-ellipsoid")
-    v1 = vectors[:, np.argmax(values)].real
+    candidates = np.flatnonzero(admissible)
+    v1 = vectors[:, candidates[np.argmin(np.abs(values.real[candidates]))]]
     v2 = -s22_inv_s21 @ v1
     a, b, c, f, g, h = v1
     quadric = np.array([[a, h, g], [h, b, f], [g, f, c]])

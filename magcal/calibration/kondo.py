@@ -47,12 +47,17 @@ class KondoSettings:
     gyro_noise: float = 0.02
     mag_noise: float | None = None
     norm_noise: float = 0.01
-    exact_propagation: bool = False  # the paper's first-order step m - Ts [w x] m
+    #: ``m <- exp(-Ts [w x]) m``. The paper's first-order step ``m - Ts [w x] m`` (False)
+    #: under-rotates by ~(w Ts)^3 / 3 per sample: at the 400 deg/s of a brisk segment motion
+    #: that doubles the innovation statistics and the parameter error.
+    exact_propagation: bool = True
     max_passes: int = 8
     min_passes: int = 2
     converged_sigma: float = 0.5  # stop when no parameter moved more than this many sigma
     pass_inflation: float = 100.0  # covariance inflation of the parameters between passes
-    gate_probability: float = 1 - 1e-5  # innovation gate (chi-square, 4 dof) from pass 2 on
+    #: From pass 2 on, samples whose innovation exceeds this chi-square (4 dof) quantile are
+    #: down-weighted (their noise inflated by NIS / gate) and counted as ``gated``.
+    gate_probability: float = 1 - 1e-5
     init_alignment_sigma_deg: float = 5.0
     #: Measurement-noise inflation per pass when starting far away (``--init nominal``): gentle
     #: first passes keep the linearisation valid while the estimates travel (annealing).
