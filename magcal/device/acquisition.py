@@ -195,10 +195,11 @@ class Acquisition:
     @classmethod
     def simulated(cls, protocol: str = "binary-v1", rate_hz: float | None = None,
                   **unit_options) -> "Acquisition":
-        """An acquisition from a new :class:`EmulatedUnit` (real pty + pyserial); stopping
-        the acquisition stops the unit. ``unit_options`` go to EmulatedUnit."""
+        """An acquisition from a new :class:`EmulatedUnit` (real pty + pyserial) that starts
+        streaming when :meth:`start` has opened its port; stopping the acquisition stops the
+        unit. ``unit_options`` go to EmulatedUnit (``seconds``, ``garbage``, ``seed``...)."""
         from .emulator import EmulatedUnit
-        unit = EmulatedUnit(protocol, rate_hz, **unit_options).start()
+        unit = EmulatedUnit(protocol, rate_hz, **unit_options).start(paused=True)
         acq = cls(unit.port, protocol, unit.sensor, rate_hz=unit.rate_hz)
         acq.emulator = unit
         return acq
@@ -215,6 +216,8 @@ class Acquisition:
         self._thread = threading.Thread(target=self._run, name=f"acquisition {self.port}",
                                         daemon=True)
         self._thread.start()
+        if self.emulator:
+            self.emulator.resume()  # the simulated unit streams from sample 0 once we listen
         self._emit("connected", f"reading {self.protocol} from {self.port}")
 
     def stop(self, timeout: float = 2.0) -> None:

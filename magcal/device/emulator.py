@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import errno
 import fcntl
+import math
 import os
 import pty
 import termios
@@ -55,6 +56,38 @@ def simulation_config(sensor: SensorDescription, rate_hz: float) -> SimulationCo
         mag_quantise=False)  # the encoder quantises to the wire's resolution
 
 
+class SampleSource:
+    """The simulated unit's samples, in order, independent of how many are taken at a time.
+
+    The simulator draws noise in call order, so samples are made in fixed blocks of one
+    second: the stream is the same whatever the sending pace (tests regenerate it). The motion
+    repeats every ``duration_s`` of the simulation for an endless stream.
+    """
+
+    FIELDS = ("gyr", "acc", "mag")
+
+    def __init__(self, sensor: SensorDescription, rate_hz: float, seed: int = 0,
+                 motion_seconds: float | None = None):
+        self.rate_hz = rate_hz
+        config = simulation_config(sensor, rate_hz).with_overrides(duration_s=motion_seconds)
+        self._simulator = Simulator(config, seed)
+        self._period = config.duration_s
+        self._block = max(1, int(round(rate_hz)))
+        self._made = 0  # samples generated so far
+        self._pending = np.empty((0, 10))  # time + gyr, acc, mag, not yet taken
+
+    def take(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The next ``n`` samples: time (s), gyr, acc, mag."""
+        while len(self._pending) < n:
+            t = np.arange(self._made, self._made + self._block) / self.rate_hz
+            s = self._simulator.sample(t % self._period)
+            block = np.column_stack([t, *(s[k] for k in self.FIELDS)])
+            self._pending = np.vstack([self._pending, block])
+            self._made += self._block
+        out, self._pending = self._pending[:n], self._pending[n:]
+        return out[:, 0], out[:, 1:4], out[:, 4:7], out[:, 7:10]
+
+
 @dataclass
 class EmulatorStats:
     sent: int = 0           # frames written (corrupted ones included)
@@ -68,7 +101,8 @@ class EmulatorStats:
 class EmulatedUnit:
     """A simulated unit streaming on a pseudo-terminal; use as a context manager or start/stop.
 
-    ``port`` is the path to open (the symlink ``link`` when given). ``seconds`` ends the stream
+    ``port`` is the path to open (the symlink ``link`` when given). ``motion_seconds`` is the
+    length of the simulated calibration motion (60 s), repeated. ``seconds`` ends the stream
     cleanly, ``unplug_after`` ends it in the middle of a frame; either closes the port, as
     pulling the cable does. ``log_send_times`` keeps ``(sample_index, time.monotonic())`` per
     frame in :attr:`send_log` (for latency measurements).
@@ -81,7 +115,8 @@ class EmulatedUnit:
                  sensor: SensorDescription | None = None, *, seconds: float | None = None,
                  garbage: float = 0.0, drop: float = 0.0, bad_crc: float = 0.0,
                  unplug_after: float | None = None, seed: int = 0,
-                 link: str | os.PathLike | None = None, log_send_times: bool = False,
+                 link: str | os.PathLike | None = None, motion_seconds: float | None = None,
+                 log_send_times: bool = False,
                  encoder: Encoder | None = None):
         self.sensor = sensor or sensor_for_protocol(protocol)
         self.protocol = protocol
@@ -97,17 +132,18 @@ class EmulatedUnit:
         self.link = Path(link) if link else None
         self.stats = EmulatorStats()
         self.send_log: list[tuple[int, float]] | None = [] if log_send_times else None
-        config = simulation_config(self.sensor, self.rate_hz)
-        self._simulator = Simulator(config, seed)
-        self._motion_period = config.duration_s  # the motion repeats for an endless stream
+        self.source = SampleSource(self.sensor, self.rate_hz, seed, motion_seconds)
         self._rng = np.random.default_rng([seed, 1])
         self._stop = threading.Event()
+        self._streaming = threading.Event()
         self._thread: threading.Thread | None = None
         self._master = self._slave = -1
         self.port = ""
 
     # -- life cycle -------------------------------------------------------------------------
-    def start(self) -> "EmulatedUnit":
+    def start(self, paused: bool = False) -> "EmulatedUnit":
+        """Open the pty and start streaming (``paused``: only once :meth:`resume` is called,
+        e.g. when a reader has opened the port, so that it sees the stream from sample 0)."""
         self._master, self._slave = pty.openpty()
         tty.setraw(self._slave)  # no echo, no CR/LF translation before a client sets its mode
         os.set_blocking(self._master, False)
@@ -116,8 +152,13 @@ class EmulatedUnit:
             self._make_link()
         self._thread = threading.Thread(target=self._run, name=f"emulated-unit {self.port}",
                                         daemon=True)
+        if not paused:
+            self.resume()
         self._thread.start()
         return self
+
+    def resume(self) -> None:
+        self._streaming.set()
 
     def stop(self, timeout: float = 2.0) -> None:
         """Stop streaming and close the port (the reader sees a disconnect)."""
@@ -159,28 +200,29 @@ class EmulatedUnit:
     # -- streaming --------------------------------------------------------------------------
     def _run(self) -> None:
         end = min(s for s in (self.seconds, self.unplug_after, float("inf")) if s is not None)
-        start, sent_index = time.monotonic(), 0
         try:
+            while not (self._streaming.wait(0.1) or self._stop.is_set()):
+                pass
+            start, sent_index = time.monotonic(), 0
+            last_index = math.ceil(end * self.rate_hz) if math.isfinite(end) else math.inf
             while not self._stop.is_set():
                 elapsed = time.monotonic() - start
                 if elapsed >= end:
                     break
-                due = min(int(elapsed * self.rate_hz) + 1, int(np.ceil(end * self.rate_hz)))
+                due = min(int(elapsed * self.rate_hz) + 1, last_index)
                 if due > sent_index:
-                    self._send(self._frames(sent_index, due), sent_index)
+                    self._send(self._frames(due - sent_index), sent_index)
                     sent_index = due
                 self._stop.wait(max(0.0, sent_index / self.rate_hz - (time.monotonic() - start)))
-            if self.unplug_after is not None and end == self.unplug_after:
-                half = self._frames(sent_index, sent_index + 1)[0]
+            if end == self.unplug_after and not self._stop.is_set():
+                half = self._frames(1)[0]
                 self._write(half[:len(half) // 2])
             self._drain()
         finally:
             self._close()
 
-    def _frames(self, first: int, stop: int) -> list[bytes]:
-        t = np.arange(first, stop) / self.rate_hz
-        s = self._simulator.sample(t % self._motion_period)
-        return self.encoder.encode(t, s["gyr"], s["acc"], s["mag"])
+    def _frames(self, n: int) -> list[bytes]:
+        return self.encoder.encode(*self.source.take(n))
 
     def _send(self, frames: list[bytes], first_index: int) -> None:
         draws = self._rng.random((len(frames), 3))
@@ -217,10 +259,15 @@ class EmulatedUnit:
         return True
 
     def _drain(self) -> None:
-        """Give a reader the chance to take the bytes still queued in the pty."""
-        deadline = time.monotonic() + DRAIN_TIMEOUT_S
-        while time.monotonic() < deadline and _queued_bytes(self._slave) > 0:
+        """Give a reader the chance to take the bytes still in the pty before it closes.
+
+        The kernel moves written bytes to the reader's queue asynchronously, so an empty
+        queue only counts once it has stayed empty for a few polls.
+        """
+        deadline, empty_polls = time.monotonic() + DRAIN_TIMEOUT_S, 0
+        while time.monotonic() < deadline and empty_polls < 5:
             time.sleep(0.01)
+            empty_polls = empty_polls + 1 if _queued_bytes(self._slave) == 0 else 0
 
 
 def _queued_bytes(fd: int) -> int:

@@ -47,7 +47,7 @@ class DecoderStats:
     frames: int = 0         # good samples decoded
     crc_errors: int = 0     # binary frames with a valid header but a wrong CRC
     malformed: int = 0      # lines that do not parse, bad headers, repeated or backward frames
-    dropped: int = 0        # samples missing according to the sequence counter (seq gaps)
+    dropped: int = 0        # seq gaps: samples missing (lost on the way, or rejected above)
     ignored: int = 0        # well-formed lines that carry no new sample (CSV header, Uni: after Raw:)
     bytes: int = 0          # bytes received
     skipped_bytes: int = 0  # bytes outside any good frame (garbage, bad frames)
