@@ -43,6 +43,9 @@ MOTIONS: dict[str, list[Phase]] = {
 }
 
 
+_SOFT_IRON_PATTERN = np.array([[0.0, 1.0, -0.6], [1.0, 0.0, 0.8], [-0.6, 0.8, 0.0]])
+
+
 @dataclass
 class SimulationConfig:
     duration_s: float = 60.0
@@ -123,10 +126,9 @@ class Simulator:
             raise ValueError(f"unknown motion '{cfg.motion}': one of {', '.join(MOTIONS)}")
         self.seed = seed
         self.rng = np.random.default_rng(seed)
-        n = len(cfg.mag_sensitivity)
-        off = cfg.mag_soft_iron_offdiag * self.rng.uniform(-1, 1, (n, n))
-        off = (off + off.T) / 2 * np.mean(cfg.mag_sensitivity)
-        np.fill_diagonal(off, 0.0)
+        # A fixed off-diagonal pattern: the seed changes the noise and not the unit, so a
+        # validation recording with another seed is the same unit.
+        off = cfg.mag_soft_iron_offdiag * np.mean(cfg.mag_sensitivity) * _SOFT_IRON_PATTERN
         dip = np.radians(cfg.dip_deg)
         self.truth = Truth(
             offset=np.array(cfg.mag_offset, float),

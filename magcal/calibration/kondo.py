@@ -39,13 +39,17 @@ class KondoSettings:
     """Noise and iteration settings (the paper gives none; these are documented defaults).
 
     ``gyro_noise`` (rad/s, 1 sigma) drives the process noise of the field direction,
-    ``q = gyro_noise^2 dt^2`` per axis. ``mag_noise`` (raw units, 1 sigma) is estimated from
-    the recording's second differences when ``None``. ``norm_noise`` is the 1-sigma of the
+    ``q = gyro_noise^2 dt^2`` per axis. ``mag_noise`` (raw units, 1 sigma) is estimated when
+    ``None``: the first pass takes the recording's second differences, but no less than
+    ``min_mag_noise_rel`` of the field; every later pass the previous pass's innovation RMS
+    (covariance matching), so model errors a method cannot represent (misalignment for
+    method 1, lag, interpolated phone data) widen the uncertainties instead of hiding. ``norm_noise`` is the 1-sigma of the
     ``|m|^2 = 1`` pseudo-measurement (room fields vary by ~1 % along a segment's path).
     """
 
     gyro_noise: float = 0.02
     mag_noise: float | None = None
+    min_mag_noise_rel: float = 0.02  # first pass only: gentle while far from the answer
     norm_noise: float = 0.01
     #: ``m <- exp(-Ts [w x]) m``. The paper's first-order step ``m - Ts [w x] m`` (False)
     #: under-rotates by ~(w Ts)^3 / 3 per sample: at the 400 deg/s of a brisk segment motion
@@ -83,8 +87,9 @@ def run_kondo(recording: Recording, method: int, sensitivity0: np.ndarray,
     gyr = np.ascontiguousarray(recording.gyr)
     mag = np.ascontiguousarray(recording.mag)
     dt = np.concatenate([[0.0], np.diff(recording.time)])
-    mag_noise = (np.full(3, settings.mag_noise) if settings.mag_noise
-                 else estimate_mag_noise(mag))
+    noise_floor = estimate_mag_noise(mag)
+    mag_noise = (np.full(3, settings.mag_noise) if settings.mag_noise else
+                 np.maximum(noise_floor, settings.min_mag_noise_rel * np.mean(sensitivity0)))
     stride = max(1, len(recording) // HISTORY_POINTS)
     alignment = np.eye(3) if alignment0 is None else np.array(alignment0, dtype=float)
     params = np.concatenate([sensitivity0, offset0])  # G, B; the alignment is kept apart
@@ -115,8 +120,8 @@ def run_kondo(recording: Recording, method: int, sensitivity0: np.ndarray,
             cause, what = DIVERGENCE[status]
             raise CalibrationRefused(
                 f"method {method} diverged in pass {n_pass} at t = {recording.time[at]:.2f} s: "
-                f"{what}. Check that the recording is a calibration motion of this unit "
-                "(--init auto starts closer)", cause=cause)
+                f"{what}. Check that the recording is a calibration motion of this unit"
+                + (" (--init auto starts closer)" if init != "auto" else ""), cause=cause)
         params = x[3:9].copy()
         current = np.concatenate([params, kernel.log_so3(alignment)])[:n_state - 3]
         moved = float(np.max(np.abs(current - previous[:n_state - 3]) / np.sqrt(np.diag(p)[3:])))
@@ -125,6 +130,8 @@ def run_kondo(recording: Recording, method: int, sensitivity0: np.ndarray,
                        "innovation_rms": np.sqrt(residual_sq / len(mag)).tolist(),
                        "max_change_sigma": moved})
         p_params = p[3:, 3:] * settings.pass_inflation
+        if not settings.mag_noise:
+            mag_noise = np.maximum(noise_floor, passes[-1]["innovation_rms"])
         if inflation > 1.0:
             continue
         gate = chi2.ppf(settings.gate_probability, df=4)
