@@ -5,7 +5,10 @@ so that ``M = K m + b``), gyro bias ``bg`` and the magnetometer lag ``tau`` (the
 samples the field as it was ``tau`` seconds earlier):
 
     m(t_k) = exp(-Ts [w_k x]) m(t_{k-1}),   w_k = (gyr_{k-1} + gyr_k) / 2 - bg
-    M_k    = K exp(tau [(gyr_k - bg) x]) m(t_k) + b + noise
+    M_k    = K exp(tau [v_k x]) m(t_k) + b + noise,   v_k = rate at t_k - tau / 2
+
+(``v_k`` from the gyro and its slope: the lagged direction is then second-order accurate,
+which matters at 10 ms lag and several rad/s^2 of angular acceleration.)
 
 - :func:`filter_pass`: one EKF pass, state ``[m (3), K (9, row-major), b, bg, tau]`` (19),
   process noise ``Q = Ts^2 [m x] Sigma_w [m x]^T`` (gyro noise moves the field direction
@@ -27,9 +30,13 @@ OK, NOT_FINITE = 0, 1
 
 
 @njit(cache=True)
-def _lagged(m, rate, tau):
-    """The field the magnetometer sees: ``m`` rotated back by ``tau`` seconds of rate."""
-    return exp_so3(tau * rate) @ m
+def _lag_rate(gyr, dt, k, bg, tau):
+    """Mean rate over the lag ``[t_k - tau, t_k]`` and ``d(tau * rate) / d tau``."""
+    slope = np.zeros(3)
+    if k > 0:
+        slope = (gyr[k] - gyr[k - 1]) / dt[k]
+    rate = gyr[k] - bg - 0.5 * tau * slope
+    return rate, rate - 0.5 * tau * slope
 
 
 @njit(cache=True)
@@ -64,9 +71,9 @@ def filter_pass(gyr, mag, dt, use, x0, p0, gyro_var, bias_walk_var, r_mag, r_nor
         if not use[k]:
             continue
         m = x[:3]
-        rate = gyr[k] - bg
         tau = x[18]
-        seen = _lagged(m, rate, tau)
+        rate, d_lag = _lag_rate(gyr, dt, k, bg, tau)
+        seen = exp_so3(tau * rate) @ m
         kmat = x[3:12].reshape(3, 3)
         h = np.zeros((4, N_FILTER))
         h[:3, :3] = kmat @ (np.eye(3) + tau * _skew(rate))
@@ -75,7 +82,7 @@ def filter_pass(gyr, mag, dt, use, x0, p0, gyro_var, bias_walk_var, r_mag, r_nor
                 h[i, 3 + 3 * i + j] = seen[j]
             h[i, 12 + i] = 1.0
         h[:3, 15:18] = tau * (kmat @ _skew(seen))
-        h[:3, 18] = kmat @ np.cross(rate, seen)
+        h[:3, 18] = kmat @ np.cross(d_lag, seen)
         h[3, :3] = 2.0 * m
         innovation = np.empty(4)
         innovation[:3] = mag[k] - (kmat @ seen + x[12:15])
@@ -134,8 +141,8 @@ def batch_normal_equations(gyr, mag, dt, weight, inv_sigma, window_start, params
                 dm_dbg = step @ dm_dbg - dt[k] * _skew(m)
             if weight[k] == 0.0:
                 continue
-            rate = gyr[k] - bg
-            seen = _lagged(m, rate, tau)
+            rate, d_lag = _lag_rate(gyr, dt, k, bg, tau)
+            seen = exp_so3(tau * rate) @ m
             lag = np.eye(3) + tau * _skew(rate)
             scale = weight[k] * inv_sigma
             r = (mag[k] - kmat @ seen - b) * scale
@@ -147,7 +154,7 @@ def batch_normal_equations(gyr, mag, dt, weight, inv_sigma, window_start, params
                 jg[i, 9:12] = 0.0
                 jg[i, 9 + i] = -scale[i]
             d_bg = kmat @ (lag @ dm_dbg + tau * _skew(seen))
-            d_tau = kmat @ np.cross(rate, seen)
+            d_tau = kmat @ np.cross(d_lag, seen)
             d_u = kmat @ lag @ dm_du
             jw = np.empty((3, 2))
             for i in range(3):
