@@ -77,16 +77,19 @@ def run_record(args) -> int:
         raise InputError(f"--seconds {args.seconds} is not positive: give the duration to record")
     _interrupt_on_sigterm()
     acq = Acquisition(args.port, args.protocol, sensor, rate_hz=args.rate, baudrate=args.baud)
-    acq.start()
+    writer = acq.record_to(args.output)  # before start: the recording has every sample
     try:
-        acq.record_to(args.output)
+        acq.start()
+    except InputError:
+        writer.discard()
+        raise
+    try:
         disconnect = _watch(acq, args.seconds)
     finally:
         acq.stop()
     stats = acq.stats
     if not stats.samples:
-        for path in (args.output, meta_path_for(args.output)):
-            path.unlink(missing_ok=True)
+        writer.discard()
         raise InputError(f"no valid {acq.protocol} samples from {args.port} ({stats.bytes} bytes "
                          "received): check --protocol, --baud and that the unit is streaming")
     print(_summary(stats, args.output))

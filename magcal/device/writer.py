@@ -101,6 +101,14 @@ class RecordingWriter:
         self._file.close()
         self.closed = True
 
+    def discard(self) -> None:
+        """Close and delete the recording and its side file (nothing worth keeping)."""
+        if not self.closed:
+            self._file.close()
+            self.closed = True
+        for path in (self.path, self.meta_path):
+            path.unlink(missing_ok=True)
+
     def _write_side_file(self, status: dict, ended: str | None = None) -> None:
         """``ended`` stays null while recording: a null after the fact means a crash."""
         duration = self.last_time - self.first_time if self.samples > 1 else 0.0
