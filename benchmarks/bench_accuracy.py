@@ -29,6 +29,7 @@ from magcal.accuracy import direction_error_summary
 from magcal.calibration import calibrate
 from magcal.calibration.model import Calibration
 from magcal.calibration.refined import split_correction
+from magcal.errors import CalibrationRefused
 from magcal.recording import load_recording
 from magcal.simulate import SCENARIOS, simulate
 from magcal.validation import validation_table
@@ -71,17 +72,27 @@ def simulation_tables(seeds: int, duration: float):
         config = replace(config, duration_s=duration)
         errors = {name: [] for name in ROWS}
         speed = {name: [] for name in ROWS}
+        refusals = {name: [] for name in ROWS}
         for seed in range(seeds):
             recording, truth = simulate(config, seed)
             truth_cal = Calibration("truth", truth.offset, truth.soft_iron, truth.alignment)
             for name, (method, init) in ROWS.items():
-                result, elapsed = timed(recording, method, init)
+                try:
+                    result, elapsed = timed(recording, method, init)
+                except CalibrationRefused as refused:
+                    refusals[name].append(refused.cause)
+                    continue
                 errors[name].append(direction_error_summary(result, truth_cal))
                 speed[name].append(len(recording) / elapsed)
                 if method == "refined":
                     nees_rows.append((scenario, seed, nees(result, truth),
                                       result.diagnostics["time_offset_s"]))
         for name in ROWS:
+            if refusals[name]:
+                print(f"{scenario:9}{name:26}refused in {len(refusals[name])} of {seeds} seeds "
+                      f"({', '.join(sorted(set(refusals[name])))})")
+            if not errors[name]:
+                continue
             med = [e["median_deg"] for e in errors[name]]
             mx = [e["max_deg"] for e in errors[name]]
             print(f"{scenario:9}{name:26}{np.median(med):>8.3f} [{max(med):5.3f}]"

@@ -207,7 +207,7 @@ def _gauss_newton(problem: _Problem, params, weight, settings):
         trial_blocks = problem.evaluate(trial, weight)
         trial_cost = float(np.sum(trial_blocks[0] ** 2))
         if trial_cost < cost:
-            converged = cost - trial_cost < 1e-10 * cost
+            converged = cost - trial_cost < 1e-7 * cost  # far below one unit of chi-square
             params, blocks, cost = trial, trial_blocks, trial_cost
             damping = max(damping / 5.0, 1e-12)
             if converged:
