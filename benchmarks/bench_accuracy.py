@@ -70,7 +70,7 @@ def simulation_tables(seeds: int, duration: float):
     print(f"{'scenario':9}{'method':26}{'median':>16}{'max':>16}{'samples/s':>12}")
     for scenario, config in SCENARIOS.items():
         config = replace(config, duration_s=duration)
-        errors = {name: [] for name in ROWS}
+        errors = {name: {} for name in ROWS}  # seed -> summary
         speed = {name: [] for name in ROWS}
         refusals = {name: [] for name in ROWS}
         for seed in range(seeds):
@@ -82,7 +82,7 @@ def simulation_tables(seeds: int, duration: float):
                 except CalibrationRefused as refused:
                     refusals[name].append(refused.cause)
                     continue
-                errors[name].append(direction_error_summary(result, truth_cal))
+                errors[name][seed] = direction_error_summary(result, truth_cal)
                 speed[name].append(len(recording) / elapsed)
                 if method == "refined":
                     nees_rows.append((scenario, seed, nees(result, truth),
@@ -93,14 +93,16 @@ def simulation_tables(seeds: int, duration: float):
                       f"({', '.join(sorted(set(refusals[name])))})")
             if not errors[name]:
                 continue
-            med = [e["median_deg"] for e in errors[name]]
-            mx = [e["max_deg"] for e in errors[name]]
+            med = [e["median_deg"] for e in errors[name].values()]
+            mx = [e["max_deg"] for e in errors[name].values()]
             print(f"{scenario:9}{name:26}{np.median(med):>8.3f} [{max(med):5.3f}]"
                   f"{np.median(mx):>8.3f} [{max(mx):5.3f}]{np.median(speed[name]):>12.0f}")
-        ratio = np.array([e["median_deg"] for e in errors["method 2"]]) / np.array(
-            [e["median_deg"] for e in errors["refined"]])
+        both = sorted(set(errors["method 2"]) & set(errors["refined"]))
+        ratio = np.array([errors["method 2"][s]["median_deg"] / errors["refined"][s]["median_deg"]
+                          for s in both])
         print(f"{scenario:9}{'method 2 / refined':26}{np.median(ratio):>8.1f}x "
-              f"(lowest seed {ratio.min():.1f}x)")
+              f"(lowest seed {ratio.min():.1f}x, "
+              f"{len(both)} seeds both accepted)")
     return nees_rows
 
 
