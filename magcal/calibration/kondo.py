@@ -57,7 +57,13 @@ class KondoSettings:
     exact_propagation: bool = True
     max_passes: int = 8
     min_passes: int = 2
-    converged_sigma: float = 0.5  # stop when no parameter moved more than this many sigma
+    #: Stop when, between two passes, no parameter moved more than ``converged_sigma`` of its
+    #: 1-sigma, or more than ``converged_relative`` of the field (sensitivity and offset,
+    #: relative to the mean sensitivity; alignment in rad). The second criterion ends long
+    #: recordings whose model errors (soft iron, lag) keep the estimates wandering by a few
+    #: tiny sigmas from pass to pass.
+    converged_sigma: float = 0.5
+    converged_relative: float = 5e-4
     pass_inflation: float = 100.0  # covariance inflation of the parameters between passes
     #: From pass 2 on, samples whose innovation exceeds this chi-square (4 dof) quantile are
     #: down-weighted (their noise inflated by NIS / gate) and counted as ``gated``.
@@ -124,7 +130,10 @@ def run_kondo(recording: Recording, method: int, sensitivity0: np.ndarray,
                 + (" (--init auto starts closer)" if init != "auto" else ""), cause=cause)
         params = x[3:9].copy()
         current = np.concatenate([params, kernel.log_so3(alignment)])[:n_state - 3]
-        moved = float(np.max(np.abs(current - previous[:n_state - 3]) / np.sqrt(np.diag(p)[3:])))
+        change = np.abs(current - previous[:n_state - 3])
+        moved = float(np.max(change / np.sqrt(np.diag(p)[3:])))
+        relative = np.concatenate([change[:6] / np.mean(params[:3]), change[6:]])
+        settled = moved < settings.converged_sigma or relative.max() < settings.converged_relative
         history.append({"hist": hist, "sigma": sigma_hist})
         passes.append({"pass": n_pass, "nis_mean": nis_sum / len(mag), "gated": int(n_gated),
                        "innovation_rms": np.sqrt(residual_sq / len(mag)).tolist(),
@@ -136,7 +145,7 @@ def run_kondo(recording: Recording, method: int, sensitivity0: np.ndarray,
             continue
         gate = chi2.ppf(settings.gate_probability, df=4)
         n_final = n_pass - len(annealing) + 1
-        if n_final >= settings.min_passes and moved < settings.converged_sigma:
+        if n_final >= settings.min_passes and settled:
             break
     else:
         raise CalibrationRefused(
