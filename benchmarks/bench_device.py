@@ -67,7 +67,8 @@ def main() -> None:
     for protocol in PROTOCOLS:
         print(f"{protocol:>10} {decoder_throughput(protocol):24,.0f}")
 
-    print(f"\nFaults over a pty at 1000 Hz, {seconds:g} s: 1 % garbage bursts, 1 % corrupted frames")
+    print(f"\nFaults over a pty at 1000 Hz, {seconds:g} s: "
+          "1 % garbage bursts, 1 % corrupted frames")
     print("(bad: binary-v1 corrupted frames vs CRC errors; text: corrupted + garbage lines vs "
           "malformed lines)")
     print(f"{'protocol':>10} {'good sent':>10} {'good kept':>10} {'bad sent':>9} "

@@ -35,7 +35,8 @@ def test_bad_port_path_is_one_line_and_exit_2(tmp_path):
     out = record("/dev/does-not-exist", tmp_path / "r.csv", "--protocol", "binary-v1",
                  "--seconds", "1")
     assert out.returncode == 2
-    assert out.stderr.strip().count("\n") == 0 and "cannot open port /dev/does-not-exist" in out.stderr
+    assert out.stderr.strip().count("\n") == 0
+    assert "cannot open port /dev/does-not-exist" in out.stderr
     assert not (tmp_path / "r.csv").exists()
 
 

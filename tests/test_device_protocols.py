@@ -6,6 +6,7 @@ import pytest
 from magcal.device.protocols import (FRAME_LEN, PROTOCOLS, crc16_ccitt_false, make_decoder,
                                      make_encoder)
 from magcal.device.emulator import simulation_config
+from magcal.recording import ACC, GYR, MAG, TIME
 from magcal.simulate import Simulator
 
 
@@ -84,8 +85,8 @@ def test_motioncal_keeps_one_kind_per_sample():
     assert len(rows) == 10 and decoder.stats.ignored == 10 and decoder.stats.malformed == 0
 
 
-@pytest.mark.parametrize("line", [b"Raw:1,2,3\n", b"Raw:1,2,3,4,5,6,7,8,x\n", b"Uni:nan,0,0,0,0,0,0,0,0\n",
-                                  b"Cal1:0,0,0,0,0,0,0,0,0\n", b"hello\r\n"])
+@pytest.mark.parametrize("line", [b"Raw:1,2,3\n", b"Raw:1,2,3,4,5,6,7,8,x\n",
+                                  b"Uni:nan,0,0,0,0,0,0,0,0\n", b"Cal1:0,0,0,0,0,0,0,0,0\n", b"hello\r\n"])
 def test_motioncal_rejects_malformed_lines(line):
     good, _ = stream("motioncal", n=2)
     decoder = make_decoder("motioncal")
@@ -96,7 +97,7 @@ def test_motioncal_rejects_malformed_lines(line):
 def test_csv_ignores_header_and_rejects_backward_time():
     frames, _ = stream("csv", n=3)
     decoder = make_decoder("csv")
-    header = b"time_s,gyr_x_rad_s,gyr_y_rad_s,gyr_z_rad_s,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2,mag_x,mag_y,mag_z\n"
+    header = (",".join([TIME, *GYR, *ACC, *MAG]) + "\n").encode()
     rows = decoder.feed(header + frames[0] + frames[1] + frames[0] + frames[2])
     assert len(rows) == 3 and decoder.stats.ignored == 1 and decoder.stats.malformed == 1
 

@@ -227,7 +227,8 @@ class EmulatedUnit:
     def _send(self, frames: list[bytes], first_index: int) -> None:
         draws = self._rng.random((len(frames), 3))
         out, kept = [], []
-        for index, (frame, (u_garbage, u_drop, u_bad)) in enumerate(zip(frames, draws), first_index):
+        for index, frame, (u_garbage, u_drop, u_bad) in zip(
+                range(first_index, first_index + len(frames)), frames, draws):
             if u_garbage < self.faults["garbage"]:
                 junk = self.encoder.garbage(self._rng)
                 out.append(junk)

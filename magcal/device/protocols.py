@@ -48,7 +48,7 @@ class DecoderStats:
     crc_errors: int = 0     # binary frames with a valid header but a wrong CRC
     malformed: int = 0      # lines that do not parse, bad headers, repeated or backward frames
     dropped: int = 0        # seq gaps: samples missing (lost on the way, or rejected above)
-    ignored: int = 0        # well-formed lines that carry no new sample (CSV header, Uni: after Raw:)
+    ignored: int = 0        # well-formed lines with no new sample (CSV header, Uni: after Raw:)
     bytes: int = 0          # bytes received
     skipped_bytes: int = 0  # bytes outside any good frame (garbage, bad frames)
     truncated: int = 0      # 1 when the stream ended inside a frame
@@ -224,7 +224,8 @@ class MotionCalDecoder(_LineDecoder):
     def _parse(self, line: bytes):
         kind, _, body = line.partition(b":")
         fields = body.split(b",")
-        values = _numbers(fields, self._KINDS[kind]) if kind in self._KINDS and len(fields) == 9 else None
+        known = kind in self._KINDS and len(fields) == 9
+        values = _numbers(fields, self._KINDS[kind]) if known else None
         if values is None:
             return self._reject(line)
         if self._kind is None:
