@@ -6,7 +6,7 @@ import pytest
 from magcal.accuracy import direction_error_summary
 from magcal.calibration import calibrate
 from magcal.calibration.ellipsoid import fit_ellipsoid
-from magcal.calibration.kondo import KondoSettings
+from magcal.calibration.kondo import KondoSettings, run_kondo
 from magcal.errors import CalibrationRefused, InputError
 from magcal.geometry import fibonacci_sphere, from_zyz_deg, zyz_deg
 from magcal.simulate import SimulationConfig, simulate
@@ -96,12 +96,16 @@ def test_far_start_that_cannot_converge_is_refused(paper_sim):
 
 
 def test_divergence_is_named(paper_sim):
-    recording = paper_sim[0].slice(0, 2000)
-    recording.mag = recording.mag * 1.0
-    recording.mag[1500:] += 5e5  # a wildly wrong reading stream
+    recording, truth, _ = paper_sim
+    recording = recording.slice(0, 2000)
+    recording.mag = recording.mag.copy()
+    recording.mag[1500:] += 5e5  # a wildly wrong reading stream, past the excitation checks
     with pytest.raises(CalibrationRefused) as info:
-        calibrate(recording, "1", settings=KondoSettings(mag_noise=0.01))
-    assert "diverged" in str(info.value) and info.value.cause
+        run_kondo(recording, 1, truth.sensitivity, truth.offset, init="auto",
+                  init_sigma_rel=0.1, settings=KondoSettings(mag_noise=0.01))
+    assert "diverged" in str(info.value) and info.value.cause in {
+        "exploding-innovations", "nonphysical-sensitivity", "non-finite-state",
+        "covariance-not-positive-definite"}
 
 
 def test_bad_arguments(paper_sim):
