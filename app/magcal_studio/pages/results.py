@@ -1,0 +1,218 @@
+"""Step 6: results (Table 1, quality, convergence, posture, Table 2, 3D replay) and export."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+from PySide6.QtCore import Qt, QTimer, Signal
+from PySide6.QtGui import QFontDatabase
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QHBoxLayout, QLabel,
+                               QPlainTextEdit, QPushButton, QSlider, QTableWidget,
+                               QTableWidgetItem, QTabWidget, QTreeWidget, QTreeWidgetItem,
+                               QVBoxLayout, QWidget)
+
+from magcal.errors import InputError
+from magcal.guidance import quality_verdicts
+from magcal.profile import build_profile, write_profile
+
+from .. import library, tasks
+from ..widgets.orientation3d import make_orientation_view
+from ..widgets.plots import ConvergencePlot, PosturePlot
+from ..widgets.theme import state_colour
+from .base import Page
+
+log = logging.getLogger("magcal_studio")
+REPLAY_MS = 33
+TABLE1_ROWS = [("sensitivity", axis, f"G{axis}") for axis in "xyz"] + \
+    [("offset", axis, f"B{axis}") for axis in "xyz"] + \
+    [("alignment_zyz_deg", name, f"{name} (deg)") for name in ("psi", "theta", "phi")]
+
+
+def _cell(value: float, sigma: float | None = None) -> str:
+    return f"{value:.4g}" if sigma is None else f"{value:.4g} \u00b1 {sigma:.2g}"
+
+
+class ResultsPage(Page):
+    title = "Results"
+    validate_requested = Signal()
+
+    def __init__(self, context, parent=None):
+        super().__init__(context, parent)
+        self.result: tasks.SessionResult | None = None
+        self.saved: list[Path] = []
+        self.tabs = QTabWidget()
+        self.table1 = QTableWidget()
+        self.quality = QTreeWidget()
+        self.quality.setHeaderLabels(["method / number", "value", "verdict", "reason"])
+        self.convergence = ConvergencePlot()
+        self.posture = PosturePlot()
+        self.table2 = QPlainTextEdit(readOnly=True)
+        self.table2.setFont(QFontDatabase.systemFont(QFontDatabase.SystemFont.FixedFont))
+        self.tabs.addTab(self.table1, "Table 1")
+        self.tabs.addTab(self.quality, "Quality")
+        self.tabs.addTab(self.convergence, "Convergence")
+        self.tabs.addTab(self.posture, "Posture (Figs. 3-5)")
+        self.tabs.addTab(self.table2, "Table 2")
+        self.tabs.addTab(self._replay_tab(), "3D replay")
+        self.body.addWidget(self.tabs, 1)
+        self.body.addLayout(self._export_bar())
+
+    def _replay_tab(self) -> QWidget:
+        tab = QWidget()
+        self.orientation = make_orientation_view()
+        self.play = QPushButton("Play", checkable=True)
+        self.play.toggled.connect(self._toggle_replay)
+        self.frame = QSlider(Qt.Orientation.Horizontal)
+        self.frame.valueChanged.connect(self._show_frame)
+        self.frame_label = QLabel()
+        controls = QHBoxLayout()
+        for widget in (self.play, self.frame, self.frame_label):
+            controls.addWidget(widget)
+        layout = QVBoxLayout(tab)
+        layout.addWidget(self.orientation, 1)
+        layout.addLayout(controls)
+        self._replay = QTimer(self, interval=REPLAY_MS, timeout=self._next_frame)
+        return tab
+
+    def _export_bar(self) -> QHBoxLayout:
+        self.method = QComboBox(toolTip="The method whose profile is saved")
+        self.all_methods = QCheckBox("all methods")
+        self.save_button = QPushButton("&Save profile to library")
+        self.save_button.clicked.connect(lambda: self.save_profiles())
+        save_as = QPushButton("Save profile &as...")
+        save_as.clicked.connect(self._save_as_dialog)
+        validate = QPushButton("&Validate on a second recording...")
+        validate.clicked.connect(self.validate_requested)
+        self.saved_label = QLabel(wordWrap=True)
+        bar = QHBoxLayout()
+        for widget in (QLabel("Export"), self.method, self.all_methods, self.save_button,
+                       save_as, validate):
+            bar.addWidget(widget)
+        bar.addWidget(self.saved_label, 1)
+        return bar
+
+    # -- showing a result ---------------------------------------------------------------------
+    def show_result(self, result: tasks.SessionResult) -> None:
+        self.result, self.saved = result, []
+        self.saved_label.clear()
+        labels = {tasks.method_label(m): cal for m, cal in result.calibrations.items()}
+        self.say(f"{len(result.calibrations)} calibrations of {result.recording.name} "
+                 f"({len(result.recording)} samples, {result.recording.duration:.0f} s). Check "
+                 "the quality tab, then save the profile.")
+        self.method.clear()
+        for method in result.calibrations:
+            self.method.addItem(tasks.method_label(method), method)
+        self.method.setCurrentIndex(max(0, self.method.findData("2")))
+        self._fill_table1(result)
+        self._fill_quality(result)
+        self.convergence.show_histories(labels)
+        self.posture.show_estimates(result.posture_time, result.posture_euler)
+        self.show_report(result.report)
+        self.frame.setRange(0, max(0, len(result.replay_time) - 1))
+        self.frame.setValue(0)
+        self._show_frame(0)
+
+    def show_report(self, report) -> None:
+        self.table2.setPlainText(report.to_text() if report else "")
+
+    def _fill_table1(self, result: tasks.SessionResult) -> None:
+        sensor = self.context.unit.sensor
+        columns = ["nominal"] + [tasks.method_label(m) for m in result.calibrations]
+        self.table1.setColumnCount(len(columns))
+        self.table1.setRowCount(len(TABLE1_ROWS))
+        self.table1.setHorizontalHeaderLabels(columns)
+        self.table1.setVerticalHeaderLabels([label for *_, label in TABLE1_ROWS])
+        for row, (key, axis, _) in enumerate(TABLE1_ROWS):
+            index = "xyz".index(axis) if axis in "xyz" else ("psi", "theta", "phi").index(axis)
+            nominal = {"sensitivity": getattr(sensor, "nominal_sensitivity", None),
+                       "offset": getattr(sensor, "nominal_offset", None)}.get(key)
+            self._set(row, 0, _cell(nominal[index]) if nominal is not None else "-")
+            for column, cal in enumerate(result.calibrations.values(), 1):
+                value = np.asarray(getattr(cal, key))[index]
+                sigma = cal.uncertainty.get(key)
+                self._set(row, column, _cell(value, sigma[index] if sigma is not None else None))
+        self.table1.resizeColumnsToContents()
+
+    def _set(self, row: int, column: int, text: str) -> None:
+        item = QTableWidgetItem(text)
+        item.setTextAlignment(Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter)
+        self.table1.setItem(row, column, item)
+
+    def _fill_quality(self, result: tasks.SessionResult) -> None:
+        self.quality.clear()
+        for method, cal in result.calibrations.items():
+            top = QTreeWidgetItem([tasks.method_label(method)])
+            for verdict in quality_verdicts(cal.quality):
+                item = QTreeWidgetItem([verdict.name, verdict.value, verdict.verdict,
+                                        verdict.reason])
+                item.setForeground(2, state_colour(verdict.verdict))
+                top.addChild(item)
+            self.quality.addTopLevelItem(top)
+        for method, reason in result.refusals.items():
+            top = QTreeWidgetItem([tasks.method_label(method), "", "refused", reason])
+            top.setForeground(2, state_colour("fail"))
+            self.quality.addTopLevelItem(top)
+        self.quality.expandAll()
+        for column in range(3):
+            self.quality.resizeColumnToContents(column)
+
+    # -- replay -------------------------------------------------------------------------------
+    def _toggle_replay(self, playing: bool) -> None:
+        if playing:
+            self._replay.start()
+        else:
+            self._replay.stop()
+        self.play.setText("Pause" if playing else "Play")
+
+    def _next_frame(self) -> None:
+        if self.frame.value() >= self.frame.maximum():
+            self.play.setChecked(False)
+            return
+        self.frame.setValue(self.frame.value() + 1)
+
+    def _show_frame(self, index: int) -> None:
+        if self.result is None or not len(self.result.replay_matrices):
+            return
+        self.orientation.set_rotation(self.result.replay_matrices[index])
+        self.frame_label.setText(f"{self.result.replay_time[index]:.1f} s")
+
+    def leaving(self) -> None:
+        self.play.setChecked(False)
+
+    # -- export -------------------------------------------------------------------------------
+    def profile_documents(self, methods: list[str] | None = None) -> dict[str, dict]:
+        """Profile documents (CONTRACTS.md 3) with the session details, by method id."""
+        details, sensor = self.context.session, self.context.unit.sensor
+        unit = {"unit_id": details.unit_id, "model": getattr(sensor, "model", ""),
+                "mag_unit": getattr(sensor, "mag_unit", "")}
+        if methods is None:
+            methods = (list(self.result.calibrations) if self.all_methods.isChecked()
+                       else [self.method.currentData()])
+        source = self.result.recording.source
+        return {m: build_profile(self.result.calibrations[m], sensor=unit,
+                                 subject=details.subject(), recording_path=source)
+                for m in methods}
+
+    def save_profiles(self, directory: Path | None = None) -> list[Path]:
+        """Save the chosen profile(s) to the library, or to ``directory``."""
+        if self.result is None:
+            return []
+        try:
+            paths = [library.save_to_library(doc) if directory is None else
+                     write_profile(doc, directory / library.profile_path(doc, directory).name)
+                     for doc in self.profile_documents().values()]
+        except (InputError, OSError) as exc:
+            self.context.messages.show_message(f"the profile could not be saved ({exc}): "
+                                               "choose another folder", "error")
+            return []
+        self.saved += paths
+        self.saved_label.setText("saved " + ", ".join(str(p) for p in paths))
+        log.info("saved %s", ", ".join(map(str, paths)))
+        return paths
+
+    def _save_as_dialog(self) -> None:
+        folder = QFileDialog.getExistingDirectory(self, "Save the profile(s) in")
+        if folder:
+            self.save_profiles(Path(folder))

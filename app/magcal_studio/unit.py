@@ -1,0 +1,192 @@
+"""The connected sensor unit, seen from the GUI thread.
+
+:class:`UnitController` owns one :class:`magcal.device.acquisition.Acquisition` (whose reader
+thread alone touches the port) and polls it on a timer: device events become Qt signals, and
+new samples are appended to the session being recorded. Nothing here blocks: the acquisition's
+public calls return within a read timeout.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+from PySide6.QtCore import QObject, QTimer, Signal
+
+from magcal.device.acquisition import Acquisition, AcquisitionStats, Samples
+from magcal.device.emulator import SampleSource
+from magcal.device.protocols import sensor_for_protocol
+from magcal.errors import InputError
+from magcal.recording import Recording
+from magcal.sensors import SensorDescription
+
+log = logging.getLogger("magcal_studio")
+SIMULATED = "simulated"  # the port id of the built-in simulated unit
+POLL_MS = 30
+
+
+class SessionBuffer:
+    """Every sample since :meth:`start`, in memory (the streamed file holds them on disk)."""
+
+    def __init__(self):
+        self._blocks: list[Samples] = []
+        self.samples = 0
+
+    def start(self) -> None:
+        self._blocks, self.samples = [], 0
+
+    def append(self, block: Samples) -> None:
+        if len(block):
+            self._blocks.append(block)
+            self.samples += len(block)
+
+    def recording(self) -> Recording:
+        if not self._blocks:
+            return Recording(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
+        parts = [np.concatenate([getattr(b, name) for b in self._blocks])
+                 for name in ("time", "gyr", "acc", "mag")]
+        self._blocks = [Samples(*parts, np.zeros(len(parts[0])))]  # keep one block
+        return Recording(*parts)
+
+
+class UnitController(QObject):
+    """Connect / disconnect a unit, relay its events, record sessions."""
+
+    connected = Signal(str)       # message
+    disconnected = Signal(str)    # message naming the cause and the remedy
+    stopped = Signal()
+    error = Signal(str)
+
+    def __init__(self, parent: QObject | None = None, *, time_scale: float = 1.0,
+                 simulated_rate_hz: float | None = None, unit_options: dict | None = None):
+        """``time_scale``, ``simulated_rate_hz`` (default: the description's rate) and
+        ``unit_options`` (EmulatedUnit's: seed, unplug_after...) shape the simulated unit."""
+        super().__init__(parent)
+        self.time_scale = time_scale
+        self.simulated_rate_hz = simulated_rate_hz
+        self.unit_options = dict(unit_options or {})
+        self.acquisition: Acquisition | None = None
+        self.session = SessionBuffer()
+        self.recording_path: Path | None = None  # while recording
+        self.last_recording: Path | None = None   # the latest recording, kept after it ends
+        self.port = ""
+        self._timer = QTimer(self, interval=POLL_MS, timeout=self._poll)
+
+    # -- connection ---------------------------------------------------------------------------
+    @property
+    def is_connected(self) -> bool:
+        return bool(self.acquisition and self.acquisition.running)
+
+    @property
+    def is_simulated(self) -> bool:
+        return self.port == SIMULATED
+
+    @property
+    def sensor(self) -> SensorDescription | None:
+        return self.acquisition.sensor if self.acquisition else None
+
+    def connect_unit(self, port: str, protocol: str, sensor: SensorDescription | None) -> None:
+        """Open ``port`` (or the simulated unit); raises InputError when it cannot."""
+        self.disconnect_unit()
+        if port == SIMULATED:
+            acq = self._simulated(protocol, sensor)
+        else:
+            acq = Acquisition(port, protocol, sensor)
+        try:
+            acq.start()
+        except InputError:
+            acq.stop()
+            raise
+        self.acquisition, self.port = acq, port
+        self._timer.start()
+
+    def _simulated(self, protocol: str, sensor: SensorDescription | None) -> Acquisition:
+        """The emulated unit on a pty. With ``time_scale`` k it sends k times its rate while
+        its samples keep their own clock: the motion runs k times faster (tests, demos)."""
+        sensor = sensor or sensor_for_protocol(protocol)
+        rate = self.simulated_rate_hz or sensor.rate_hz
+        acq = Acquisition.simulated(protocol, rate * self.time_scale, sensor=sensor,
+                                    **self.unit_options)
+        if self.time_scale != 1.0:
+            options = {k: self.unit_options[k] for k in ("seed", "motion_seconds")
+                       if k in self.unit_options}
+            acq.emulator.source = SampleSource(sensor, rate, **options)
+            acq.rate_hz = rate  # the samples' own rate (stamps protocols without a clock)
+        return acq
+
+    def restart_simulated(self) -> None:
+        """The simulated athlete follows the instructions: its scripted motion (which starts
+        still) begins again now."""
+        if self.is_simulated and self.acquisition:
+            self.connect_unit(SIMULATED, self.acquisition.protocol, self.acquisition.sensor)
+
+    def disconnect_unit(self) -> None:
+        self.stop_recording()
+        if self.acquisition:
+            self.acquisition.stop()
+            self._poll()  # deliver the final events
+        self._timer.stop()
+        self.acquisition = None
+
+    # -- data ---------------------------------------------------------------------------------
+    def latest(self, seconds: float) -> Samples | None:
+        """The latest ``seconds`` of samples for display (does not consume them)."""
+        if not self.acquisition:
+            return None
+        return self.acquisition.buffer.latest(int(seconds * self.acquisition.rate_hz))
+
+    @property
+    def arrival_rate_hz(self) -> float:
+        """The rate samples should arrive at (the simulated unit's is time-scaled)."""
+        if not self.acquisition:
+            return 0.0
+        scale = self.time_scale if self.is_simulated else 1.0
+        return self.acquisition.rate_hz * scale
+
+    def stats(self) -> AcquisitionStats:
+        return self.acquisition.stats if self.acquisition else AcquisitionStats()
+
+    def start_recording(self, path: Path, meta: dict) -> None:
+        """Stream every sample from now on to ``path`` and keep them in :attr:`session`."""
+        if not self.acquisition:
+            raise InputError("no sensor unit connected: connect one on the Connect page first")
+        self._drain()  # what arrived before belongs to no session
+        self.acquisition.record_to(path, meta)
+        self.recording_path = self.last_recording = Path(path)
+        self.session.start()
+        log.info("recording to %s", path)
+
+    def stop_recording(self) -> None:
+        if self.acquisition and self.recording_path:
+            self._drain()
+            self.acquisition.stop_recording()
+            log.info("recording stopped: %d samples in %s", self.session.samples,
+                     self.recording_path)
+        self.recording_path = None
+
+    @property
+    def recording_active(self) -> bool:
+        return self.recording_path is not None
+
+    def _drain(self) -> None:
+        block = self.acquisition.buffer.drain()
+        if self.recording_path:
+            self.session.append(block)
+
+    def _poll(self) -> None:
+        if not self.acquisition:
+            return
+        self._drain()
+        while not self.acquisition.events.empty():
+            event = self.acquisition.events.get_nowait()
+            log.info("unit %s: %s", event.kind, event.message)
+            if event.kind == "connected":
+                self.connected.emit(event.message)
+            elif event.kind == "disconnected":
+                self.recording_path = None  # the writer closed the file with everything in it
+                self.disconnected.emit(event.message)
+            elif event.kind == "stopped":
+                self.stopped.emit()
+            else:
+                self.error.emit(event.message)

@@ -1,0 +1,71 @@
+"""pytest-qt harness for magcal studio: headless unless a display is present, settings and
+the data directory isolated per test, windows closed (and their threads ended) after each."""
+
+from __future__ import annotations
+
+import os
+
+if not os.environ.get("DISPLAY"):
+    os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+
+pytest.importorskip("PySide6")
+from PySide6.QtCore import QSettings  # noqa: E402
+
+from magcal_studio import settings as studio_settings  # noqa: E402
+from magcal_studio.main_window import MainWindow  # noqa: E402
+from magcal_studio.widgets.theme import apply_plot_theme  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+SCREENSHOTS = REPO / "artifacts" / "screenshots"
+TIME_SCALE = 5.0  # the simulated motion runs 5x faster than real time
+
+
+@pytest.fixture(autouse=True)
+def isolated(tmp_path, monkeypatch, qapp):
+    """QSettings and the data directory inside tmp_path."""
+    QSettings.setDefaultFormat(QSettings.Format.IniFormat)
+    QSettings.setPath(QSettings.Format.IniFormat, QSettings.Scope.UserScope,
+                      str(tmp_path / "settings"))
+    monkeypatch.setenv(studio_settings.DATA_DIR_ENV, str(tmp_path / "data"))
+    qapp.setOrganizationName(studio_settings.ORGANISATION)
+    qapp.setApplicationName(studio_settings.APPLICATION)
+    apply_plot_theme()
+    yield tmp_path
+
+
+@pytest.fixture
+def make_window(qtbot):
+    """A factory of main windows on the simulated unit (closed at the end of the test)."""
+    windows = []
+
+    def make(**options) -> MainWindow:
+        options.setdefault("time_scale", TIME_SCALE)
+        options.setdefault("simulated", True)
+        window = MainWindow(**options)
+        qtbot.addWidget(window)
+        window.resize(1280, 860)
+        window.show()
+        windows.append(window)
+        return window
+
+    yield make
+    for window in windows:
+        window.close()
+        assert not window.context.unit.is_connected
+        assert window.context.jobs.pool.activeThreadCount() == 0
+
+
+@pytest.fixture
+def screenshot():
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+
+    def save(widget, name: str) -> Path:
+        path = SCREENSHOTS / f"{name}.png"
+        assert widget.grab().save(str(path))
+        return path
+
+    return save

@@ -1,0 +1,175 @@
+"""The whole guided flow against the emulated unit (real pty + pyserial): connect, session,
+hold still, motion, compute, results, export; and what happens when things go wrong."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from magcal.calibration import METHODS, calibrate
+from magcal.profile import read_profile
+from magcal.recording import load_recording
+
+pytestmark = pytest.mark.gui
+MOTION_TIMEOUT_MS = 40000
+
+
+def start_session(window, qtbot, athlete="A017", segment="forearm"):
+    """From the connect page to the motion page (the hold-still step passes by itself)."""
+    qtbot.waitUntil(lambda: window.context.unit.stats().samples > 50, timeout=10000)
+    window.next_button.click()
+    assert window.stack.currentWidget() is window.session_page
+    window.session_page.athlete.setText(athlete)
+    window.session_page.segment.setCurrentText(segment)
+    window.next_button.click()
+    assert window.stack.currentWidget() is window.still_page
+    qtbot.waitUntil(lambda: window.stack.currentWidget() is window.motion_page, timeout=15000)
+
+
+def test_guided_calibration_exports_the_profile_calibrate_gives(make_window, qtbot,
+                                                                 screenshot):
+    window = make_window()
+    qtbot.waitUntil(lambda: window.connect_page.plots.redraws > 5, timeout=10000)
+    assert window.connect_page.state.text() == "connected"
+    screenshot(window, "1-connect")
+    qtbot.waitUntil(lambda: window.context.unit.stats().samples > 50, timeout=10000)
+    window.next_button.click()
+    window.session_page.athlete.setText("A017")
+    window.session_page.segment.setCurrentText("forearm")
+    window.session_page.side.setCurrentText("right")
+    screenshot(window, "2-session")
+    window.next_button.click()
+    screenshot(window, "3-still")
+    qtbot.waitUntil(lambda: window.stack.currentWidget() is window.motion_page, timeout=15000)
+    motion = window.motion_page
+    qtbot.waitUntil(lambda: motion.guidance is not None and motion.guidance.ready,
+                    timeout=MOTION_TIMEOUT_MS)
+    assert motion.readiness.text() == "ready: you can stop"
+    assert motion.hint.text() == "Enough motion recorded: you can stop now."
+    assert motion.live.time, "method 1 ran live"
+    screenshot(window, "4-motion")
+    motion.stop_button.click()
+    assert window.stack.currentWidget() is window.compute_page
+    screenshot(window, "5-compute")
+    qtbot.waitUntil(lambda: window.stack.currentWidget() is window.results_page, timeout=60000)
+    results = window.results_page
+    assert list(results.result.calibrations) == list(METHODS)
+    assert results.table1.columnCount() == 1 + len(METHODS)
+    assert "\u00b1" in results.table1.item(0, 1).text()
+    screenshot(window, "6-results")
+    for index in range(results.tabs.count()):
+        results.tabs.setCurrentIndex(index)
+        screenshot(window, f"6-results-{index}-{results.tabs.tabText(index).split()[0]}")
+
+    results.all_methods.setChecked(True)
+    paths = results.save_profiles()
+    assert len(paths) == len(METHODS)
+    saved = load_recording(window.context.unit.last_recording)
+    for path in paths:
+        doc = read_profile(path)  # validates against the schema
+        assert doc["subject"] == {"athlete_id": "A017", "segment": "right forearm"}
+        assert doc["sensor"]["unit_id"] == "SIM-0001"
+        method = next(m for m, cal in results.result.calibrations.items()
+                      if cal.method == doc["method"])
+        direct = calibrate(saved, method=method)
+        np.testing.assert_allclose(doc["calibration"]["offset"], direct.offset, rtol=1e-9)
+        np.testing.assert_allclose(doc["calibration"]["soft_iron"], direct.soft_iron, rtol=1e-9)
+        np.testing.assert_allclose(doc["calibration"]["alignment"], direct.alignment,
+                                   atol=1e-12)
+    window.library.refresh()
+    assert window.library.tree.topLevelItem(0).childCount() == len(METHODS)
+
+
+def test_unplug_mid_motion_keeps_the_recording(make_window, qtbot):
+    window = make_window()
+    qtbot.waitUntil(lambda: window.context.unit.stats().samples > 50, timeout=10000)
+    window.context.unit.unit_options["unplug_after"] = 3.0  # the unit restarted at "hold still"
+    start_session(window, qtbot)
+    motion = window.motion_page
+    qtbot.waitUntil(lambda: motion.readiness.text() == "unit disconnected", timeout=15000)
+    assert "disconnected" in window.messages.text
+    assert "kept on disk" in window.messages.text
+    assert window.connect_page.state.text() == "disconnected"
+    recording = load_recording(window.context.unit.last_recording)
+    assert len(recording) > 200
+    assert recording.duration == pytest.approx(3.0 * 5.0, abs=1.0)  # 3 s wall at 5x
+    assert motion.stop_button.text() == "Compute with what was &recorded"
+
+
+def test_degenerate_motion_is_refused_with_the_reason(make_window, qtbot):
+    window = make_window()
+    start_session(window, qtbot)
+    motion = window.motion_page
+    # The scripted motion tilts about x first: stop while that is all there is.
+    qtbot.waitUntil(lambda: motion.guidance is not None and motion.guidance.duration_s > 6,
+                    timeout=15000)
+    assert not motion.guidance.can_calibrate
+    assert motion.readiness.text() == "cannot calibrate yet"
+    motion.stop_button.click()
+    assert "rotation about one axis only" in window.messages.text
+    compute = window.compute_page
+    qtbot.waitUntil(lambda: compute.outcome == "failed", timeout=20000)
+    assert "rotation about one axis only (body x)" in compute.status.text()
+    assert window.stack.currentWidget() is compute
+    assert compute.redo_button.isEnabled()
+
+
+@pytest.fixture
+def saved_recording(tmp_path):
+    from magcal.simulate import SimulationConfig, simulate
+    recording, _ = simulate(SimulationConfig(duration_s=60.0), seed=3)
+    return recording.save(tmp_path / "offline.csv")
+
+
+def test_cancel_stops_the_computation(make_window, qtbot, saved_recording):
+    window = make_window(autoconnect=False)
+    window.open_recording(saved_recording)
+    compute = window.compute_page
+    assert compute.outcome == "running"
+    compute.cancel_button.click()
+    qtbot.waitUntil(lambda: compute.outcome == "cancelled", timeout=20000)
+    assert compute.status.text().startswith("Cancelled")
+    assert window.results_page.result is None
+    compute.again_button.click()  # the recording is still there: compute it after all
+    qtbot.waitUntil(lambda: window.stack.currentWidget() is window.results_page,
+                    timeout=60000)
+    assert window.results_page.result.recording.has_reference
+    assert "heading RMSE" in window.results_page.table2.toPlainText()
+
+
+def test_corrupt_profile_gives_a_message_not_a_crash(make_window, tmp_path):
+    window = make_window(autoconnect=False)
+    broken = tmp_path / "broken.json"
+    broken.write_text('{"format": "magcal-profile", "format_version": 1, "calib')
+    assert window.open_profile(broken) is None
+    assert "broken.json" in window.messages.text
+    assert window.messages.level == "error"
+    assert window.isVisible()
+
+
+def test_library_lists_compares_and_deletes_with_confirmation(make_window, qtbot,
+                                                              saved_recording, monkeypatch):
+    from PySide6.QtWidgets import QMessageBox
+    window = make_window(autoconnect=False)
+    window.session_page.athlete.setText("B002")
+    window.session_page.unit_id.setText("IMU-07")
+    window.open_recording(saved_recording)
+    qtbot.waitUntil(lambda: window.stack.currentWidget() is window.results_page, timeout=60000)
+    results = window.results_page
+    results.all_methods.setChecked(True)
+    paths = results.save_profiles()
+    library = window.library
+    library.refresh()
+    unit = library.tree.topLevelItem(0)
+    assert unit.text(0) == "IMU-07" and unit.childCount() == len(paths)
+    unit.child(0).setSelected(True)
+    unit.child(1).setSelected(True)
+    assert "difference" in library.details.toPlainText()
+    monkeypatch.setattr(QMessageBox, "question", lambda *a, **k: QMessageBox.StandardButton.No)
+    library.delete_selected()
+    assert all(p.exists() for p in paths)
+    monkeypatch.setattr(QMessageBox, "question", lambda *a, **k: QMessageBox.StandardButton.Yes)
+    library.tree.topLevelItem(0).child(0).setSelected(True)
+    library.delete_selected()
+    assert sum(p.exists() for p in paths) == len(paths) - 2
+    assert library.tree.topLevelItem(0).childCount() == len(paths) - 2
