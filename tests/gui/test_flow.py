@@ -173,3 +173,23 @@ def test_library_lists_compares_and_deletes_with_confirmation(make_window, qtbot
     library.delete_selected()
     assert sum(p.exists() for p in paths) == len(paths) - 2
     assert library.tree.topLevelItem(0).childCount() == len(paths) - 2
+
+
+def test_orientation_view_falls_back_to_the_painted_box_without_gl(qapp):
+    from magcal_studio.widgets.orientation3d import BoxView, gl_available, make_orientation_view
+    view = make_orientation_view()
+    assert isinstance(view, BoxView) != gl_available()
+    view.set_rotation(np.eye(3))
+    assert not view.grab().isNull()
+
+
+def test_self_test_option_exits_zero(tmp_path):
+    import os
+    import subprocess
+    import sys
+    env = {**os.environ, "QT_QPA_PLATFORM": os.environ.get("QT_QPA_PLATFORM", "offscreen"),
+           "MAGCAL_STUDIO_DATA": str(tmp_path), "XDG_CONFIG_HOME": str(tmp_path / "config")}
+    done = subprocess.run([sys.executable, "-m", "magcal_studio", "--self-test"], env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("self-test ok")

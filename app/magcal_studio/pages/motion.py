@@ -94,7 +94,7 @@ class MotionPage(Page):
     # -- life cycle ---------------------------------------------------------------------------
     def entered(self) -> None:
         details = self.context.session
-        self.picture.set_segment(details.segment, details.segment_label.split(" ")[0]
+        self.picture.set_segment(details.segment, details.side
                                  if details.segment_label != details.segment else "")
         for label, phrase in zip(self.axis_labels, MOTION_PHRASES[details.segment]):
             label.setText(phrase)

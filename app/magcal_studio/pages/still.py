@@ -15,6 +15,7 @@ from magcal.errors import InputError
 from magcal.guidance import HOLD_STILL_S, still_seconds
 
 from .. import settings
+from ..widgets.segment_picture import SegmentPicture
 from .base import Page
 
 CHECK_MS = 100
@@ -32,8 +33,9 @@ class StillPage(Page):
     def __init__(self, context, parent=None):
         super().__init__(context, parent)
         self.progress = QProgressBar(maximum=100, format="still: %p %")
+        self.picture = SegmentPicture()
         self.body.addWidget(self.progress)
-        self.body.addStretch(1)
+        self.body.addWidget(self.picture, 1)
         self.moved = 0  # how many times the athlete moved too early
         self._timer = QTimer(self, interval=CHECK_MS, timeout=self.check)
 
@@ -48,6 +50,8 @@ class StillPage(Page):
         except InputError as exc:
             self.context.messages.show_message(str(exc), "error")
             return
+        self.picture.set_segment(details.segment, details.side
+                                 if details.segment_label != details.segment else "")
         self.say(f"Please hold the {details.segment_label} completely still for "
                  f"{HOLD_STILL_S:.0f} seconds.")
         self.progress.setValue(0)

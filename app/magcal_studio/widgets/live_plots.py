@@ -44,15 +44,23 @@ class LivePlots(QWidget):
                                      decimals=0, toolTip="Width of the plotted time window")
         self.layout_widget = pg.GraphicsLayoutWidget()
         self.curves: dict[str, list[pg.PlotDataItem]] = {}
+        self.plots: list[pg.PlotItem] = []
         for row, (key, title, unit) in enumerate(CHANNELS):
             plot = self.layout_widget.addPlot(row=row, col=0, title=f"{title} ({unit})")
             plot.showGrid(x=True, y=True, alpha=0.25)
-            plot.setDownsampling(mode="peak")
+            plot.setDownsampling(auto=True, mode="peak")
             plot.setClipToView(True)
-            if row:
-                plot.setXLink(self.layout_widget.getItem(0, 0))
+            # A fixed time axis (seconds before now): the axis is not re-laid out every frame.
+            plot.enableAutoRange(x=False)
+            plot.setMouseEnabled(x=False)
+            if row < len(CHANNELS) - 1:
+                plot.getAxis("bottom").setStyle(showValues=False)
             self.curves[key] = [plot.plot(pen=pg.mkPen(AXIS_PENS[i], width=1), name="xyz"[i])
                                 for i in range(3)]
+            self.plots.append(plot)
+        self.plots[-1].setLabel("bottom", "time before now", units="s")
+        self.window.valueChanged.connect(self._set_time_range)
+        self._set_time_range(window_s)
         self.painted = _PaintCounter(self)
         self.layout_widget.viewport().installEventFilter(self.painted)
         form = QFormLayout()
@@ -63,6 +71,10 @@ class LivePlots(QWidget):
         layout.addWidget(self.layout_widget, 1)
         self.timer = QTimer(self, interval=REDRAW_MS, timeout=self.redraw)
         self.redraws = 0
+
+    def _set_time_range(self, seconds: float) -> None:
+        for plot in self.plots:
+            plot.setXRange(-seconds, 0.0, padding=0.0)
 
     def showEvent(self, event) -> None:
         self.timer.start()
