@@ -19,8 +19,8 @@ python -m PyInstaller --noconfirm --clean --log-level WARN \
 build_s=$((SECONDS - start))
 
 # Linux desktop integration, beside the executables.
-cp packaging/magcal-studio.desktop build/pyinstaller/magcal-studio/icons/magcal-studio.png "$bundle/"
-cp packaging/install-desktop-entry.sh "$bundle/"
+cp packaging/magcal-studio.desktop packaging/install-desktop-entry.sh "$bundle/"
+cp build/pyinstaller/magcal-studio/icons/magcal-studio.png "$bundle/"
 
 python packaging/smoke_test.py "$bundle" --expect-version "$version"
 
