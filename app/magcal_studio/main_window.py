@@ -55,6 +55,7 @@ class MainWindow(QMainWindow):
         self.motion_page = MotionPage(self.context)
         self.compute_page = ComputePage(self.context)
         self.results_page = ResultsPage(self.context)
+        self.validating = False  # the motion being recorded is a validation motion
         self.pages = [self.connect_page, self.session_page, self.still_page, self.motion_page,
                       self.compute_page, self.results_page]
         self._build_central()
@@ -150,6 +151,7 @@ class MainWindow(QMainWindow):
         self.motion_page.stopped.connect(self._motion_stopped)
         self.compute_page.computed.connect(self._computed)
         self.results_page.validate_requested.connect(self._validate_dialog)
+        self.results_page.record_validation_requested.connect(self.record_validation)
 
     # -- navigation ---------------------------------------------------------------------------
     def go(self, index: int) -> None:
@@ -178,7 +180,21 @@ class MainWindow(QMainWindow):
         self.messages.hide()
         self.go(self.stack.currentIndex() + 1)
 
+    def record_validation(self) -> None:
+        """A second motion, scored with this session's calibrations (Table 2) when it ends."""
+        if not self.context.unit.is_connected:
+            self.messages.show_message("no sensor unit connected: connect one on the Connect "
+                                       "page, then record the validation motion", "warn")
+            return
+        self.validating = True
+        self.go(self.pages.index(self.still_page))
+
     def _motion_stopped(self) -> None:
+        if self.validating:
+            self.validating = False
+            self.validate_with(self.context.unit.last_recording)
+            self.go(self.pages.index(self.results_page))
+            return
         self.compute_page.set_recording(self.context.unit.last_recording)
         self.go(self.pages.index(self.compute_page))
 

@@ -137,6 +137,23 @@ def test_cancel_stops_the_computation(make_window, qtbot, saved_recording):
     assert "heading RMSE" in window.results_page.table2.toPlainText()
 
 
+def test_validation_on_a_second_recording_shows_table2(make_window, qtbot, saved_recording,
+                                                        tmp_path):
+    from magcal.simulate import SimulationConfig, simulate
+    second, _ = simulate(SimulationConfig(duration_s=40.0, motion="validation"), seed=4)
+    second_path = second.save(tmp_path / "validation.csv")
+    window = make_window(autoconnect=False)
+    window.open_recording(saved_recording)
+    qtbot.waitUntil(lambda: window.stack.currentWidget() is window.results_page, timeout=60000)
+    window.validate_with(second_path)
+    qtbot.waitUntil(lambda: "validation.csv" in window.results_page.table2.toPlainText(),
+                    timeout=30000)
+    table2 = window.results_page.table2.toPlainText()
+    assert "validation.csv" in table2
+    assert "fusion + method 2" in table2
+    assert window.results_page.tabs.currentWidget() is window.results_page.table2
+
+
 def test_corrupt_profile_gives_a_message_not_a_crash(make_window, tmp_path):
     window = make_window(autoconnect=False)
     broken = tmp_path / "broken.json"

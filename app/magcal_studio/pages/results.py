@@ -36,7 +36,8 @@ def _cell(value: float, sigma: float | None = None) -> str:
 
 class ResultsPage(Page):
     title = "Results"
-    validate_requested = Signal()
+    validate_requested = Signal()        # on a recording file
+    record_validation_requested = Signal()  # on a second motion recorded now
 
     def __init__(self, context, parent=None):
         super().__init__(context, parent)
@@ -85,10 +86,12 @@ class ResultsPage(Page):
         save_as.clicked.connect(self._save_as_dialog)
         validate = QPushButton("&Validate on a second recording...")
         validate.clicked.connect(self.validate_requested)
+        self.record_validation = QPushButton("Record a validation &motion")
+        self.record_validation.clicked.connect(self.record_validation_requested)
         self.saved_label = QLabel(wordWrap=True)
         bar = QHBoxLayout()
         for widget in (QLabel("Export"), self.method, self.all_methods, self.save_button,
-                       save_as, validate):
+                       save_as, validate, self.record_validation):
             bar.addWidget(widget)
         bar.addWidget(self.saved_label, 1)
         return bar
