@@ -54,11 +54,14 @@ def self_test(window, app) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    from PySide6.QtCore import QCoreApplication, Qt
     from PySide6.QtWidgets import QApplication
 
     from .main_window import MainWindow
     from .settings import APPLICATION, ORGANISATION
     from .widgets.theme import apply_plot_theme
+    # pyqtgraph caches its GL shader programs: every GL view must share one context group.
+    QCoreApplication.setAttribute(Qt.ApplicationAttribute.AA_ShareOpenGLContexts)
     app = QApplication.instance() or QApplication(sys.argv[:1])
     app.setOrganizationName(ORGANISATION)
     app.setApplicationName(APPLICATION)

@@ -13,7 +13,10 @@ from pathlib import Path  # noqa: E402
 import pytest  # noqa: E402
 
 pytest.importorskip("PySide6")
-from PySide6.QtCore import QSettings  # noqa: E402
+from PySide6.QtCore import QCoreApplication, QSettings, Qt  # noqa: E402
+
+# As the application does: GL views share contexts (pyqtgraph caches shader programs).
+QCoreApplication.setAttribute(Qt.ApplicationAttribute.AA_ShareOpenGLContexts)
 
 from magcal_studio import settings as studio_settings  # noqa: E402
 from magcal_studio.main_window import MainWindow  # noqa: E402

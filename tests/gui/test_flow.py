@@ -192,9 +192,10 @@ def test_library_lists_compares_and_deletes_with_confirmation(make_window, qtbot
     assert library.tree.topLevelItem(0).childCount() == len(paths) - 2
 
 
-def test_orientation_view_falls_back_to_the_painted_box_without_gl(qapp):
+def test_orientation_view_falls_back_to_the_painted_box_without_gl(qtbot):
     from magcal_studio.widgets.orientation3d import BoxView, gl_available, make_orientation_view
     view = make_orientation_view()
+    qtbot.addWidget(view)
     assert isinstance(view, BoxView) != gl_available()
     view.set_rotation(np.eye(3))
     assert not view.grab().isNull()
@@ -210,3 +211,16 @@ def test_self_test_option_exits_zero(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith("self-test ok")
+
+
+@pytest.mark.gl
+def test_opengl_orientation_view_where_gl_works(qtbot):
+    from magcal_studio.widgets.orientation3d import gl_available, make_orientation_view
+    if not gl_available():
+        pytest.skip("no OpenGL on this platform (offscreen): run under Xvfb")
+    view = make_orientation_view()
+    qtbot.addWidget(view)
+    view.set_rotation(np.diag([1.0, -1.0, -1.0]))
+    view.show()
+    qtbot.waitExposed(view)
+    assert not view.grabFramebuffer().isNull()

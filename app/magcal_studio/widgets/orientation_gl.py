@@ -13,7 +13,7 @@ class GLBoxView(gl.GLViewWidget):
     def __init__(self, parent=None):
         super().__init__(parent)
         self.setMinimumSize(240, 240)
-        self.setCameraPosition(distance=6, elevation=20, azimuth=-60)
+        self.setCameraPosition(distance=4, elevation=20, azimuth=-60)
         self.addItem(gl.GLGridItem())
         self.box = gl.GLBoxItem()
         self.box.setSize(*(2 * HALF_SIZE))
