@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.stats import chi2
+from .gating import chi2_quantile
 
 from ..errors import CalibrationRefused
 from ..geometry import zyz_deg
@@ -143,7 +143,7 @@ def run_kondo(recording: Recording, method: int, sensitivity0: np.ndarray,
             mag_noise = np.maximum(noise_floor, passes[-1]["innovation_rms"])
         if inflation > 1.0:
             continue
-        gate = chi2.ppf(settings.gate_probability, df=4)
+        gate = chi2_quantile(settings.gate_probability, 4)
         n_final = n_pass - len(annealing) + 1
         if n_final >= settings.min_passes and settled:
             break

@@ -42,7 +42,7 @@ import numpy as np
 from scipy.linalg import polar
 from scipy.ndimage import binary_dilation
 from scipy.spatial.transform import Rotation
-from scipy.stats import chi2
+from .gating import chi2_quantile
 
 from ..errors import CalibrationRefused
 from ..recording import Recording
@@ -143,7 +143,7 @@ def _filter_stage(gyr, mag, dt, use, start: Calibration, mag_noise, gyro_noise, 
         # the next pass restarts from these estimates, its prior widened but never wider
         # than the first pass's
         p_params = np.diag(np.minimum(np.diag(p[3:, 3:]) * 100.0, sigma0 ** 2))
-        gate = chi2.ppf(settings.gate_probability, df=4)
+        gate = chi2_quantile(settings.gate_probability, 4)
     return params, n_gated
 
 
@@ -224,7 +224,7 @@ def _batch_stage(gyr, mag, dt, room, global0, mag_noise, settings, window: int):
     problem.centre_windows(global0)
     params = np.concatenate([global0, np.zeros(2 * problem.n_windows)])
     weight = room.astype(float)
-    gate = chi2.ppf(settings.outlier_probability, df=3)
+    gate = chi2_quantile(settings.outlier_probability, 3)
     margin = max(1, int(round(settings.outlier_margin_s / np.median(dt[1:]))))
     total_iterations = 0
     for _ in range(settings.max_outlier_rounds):
