@@ -1,8 +1,9 @@
 """Background jobs: every computation runs on a QThreadPool worker, never on the GUI thread.
 
 A :class:`Job` wraps a plain function ``fn(*args, progress=..., cancelled=...)``; ``progress``
-reports ``(percent, text)``, ``cancelled()`` tells the function to stop at its next step
-(numba kernels cannot be interrupted, so cancellation is honoured between steps). Results and
+reports ``(percent, text)``; the function calls ``cancelled()`` between its steps, which raises
+:class:`Cancelled` once the user has cancelled (numba kernels cannot be interrupted, so
+cancellation is honoured between steps). Results and
 errors come back through queued signals, i.e. on the GUI thread.
 """
 
@@ -47,10 +48,9 @@ class Job(QRunnable):
     def is_cancelled(self) -> bool:
         return self._cancel.is_set()
 
-    def _check(self) -> bool:
+    def _check(self) -> None:
         if self._cancel.is_set():
             raise Cancelled
-        return False
 
     def run(self) -> None:
         try:

@@ -45,12 +45,13 @@ def make_window(qtbot):
     """A factory of main windows on the simulated unit (closed at the end of the test)."""
     windows = []
 
-    def make(**options) -> MainWindow:
+    def make(keep_size: bool = False, **options) -> MainWindow:
         options.setdefault("time_scale", TIME_SCALE)
         options.setdefault("simulated", True)
         window = MainWindow(**options)
         qtbot.addWidget(window)
-        window.resize(1280, 860)
+        if not keep_size:  # the remembered size otherwise; screenshots want a fixed one
+            window.resize(1280, 860)
         window.show()
         windows.append(window)
         return window

@@ -224,3 +224,40 @@ def test_opengl_orientation_view_where_gl_works(qtbot):
     view.show()
     qtbot.waitExposed(view)
     assert not view.grabFramebuffer().isNull()
+
+
+def test_session_details_are_required_before_recording(make_window, qtbot):
+    window = make_window()
+    qtbot.waitUntil(lambda: window.context.unit.is_connected, timeout=10000)
+    window.next_button.click()
+    window.next_button.click()  # no athlete id yet
+    assert window.stack.currentWidget() is window.session_page
+    assert window.messages.text == "enter the athlete id"
+    assert window.messages.level == "warn"
+
+
+def test_a_port_that_cannot_be_opened_names_the_path(make_window, tmp_path):
+    window = make_window(autoconnect=False)
+    page = window.connect_page
+    page.port.setEditText(str(tmp_path / "ttyUSB9"))
+    page.toggle_connection()
+    assert not window.context.unit.is_connected
+    assert page.state.text() == "not connected"
+    assert f"cannot open port {tmp_path / 'ttyUSB9'}" in window.messages.text
+    window.next_button.click()
+    assert window.stack.currentWidget() is page
+
+
+def test_window_layout_and_last_port_are_remembered_not_profiles(make_window, qtbot):
+    from magcal_studio import settings
+    window = make_window()
+    qtbot.waitUntil(lambda: window.context.unit.is_connected, timeout=10000)
+    window.resize(1200, 700)  # fits the offscreen screen's 800 px height (not its width)
+    window.close()
+    store = settings.settings()
+    assert settings.last_port() == "simulated"
+    assert store.value("window/geometry") is not None
+    assert not [key for key in store.allKeys() if "profile" in key.lower()]
+    again = make_window(keep_size=True, autoconnect=False)
+    assert again.size().height() == 700
+    assert again.connect_page.selected_port() == "simulated"

@@ -41,6 +41,7 @@ class MotionPage(Page):
         font.setPointSizeF(font.pointSizeF() * 1.4)
         font.setBold(True)
         self.hint.setFont(font)
+        self.reason = QLabel(wordWrap=True)  # why the motion so far cannot be calibrated
         self.stop_button = QPushButton("&Stop and compute")
         self.stop_button.clicked.connect(self.stop)
         self.axis_bars = [QProgressBar(maximum=100, format="%p %") for _ in range(3)]
@@ -88,6 +89,7 @@ class MotionPage(Page):
         columns.addLayout(left, 1)
         columns.addLayout(right, 4)
         self.body.addWidget(self.hint)
+        self.body.addWidget(self.reason)
         self.body.addLayout(status)
         self.body.addLayout(columns, 1)
 
@@ -101,6 +103,7 @@ class MotionPage(Page):
         self.say(instructions(details.segment))
         self.hint.setText(MOTION_PHRASES[details.segment][0].capitalize() + ".")
         self.guidance, self.calibration = None, None
+        self.reason.clear()
         self.live.reset()
         self.coverage.set_counts(self.coverage.counts * 0)
         for bar in self.axis_bars:
@@ -178,6 +181,8 @@ class MotionPage(Page):
                                     self.calibration else "shown once method 1 has a first "
                                     "estimate")
         self.hint.setText(guidance.hint)
+        self.reason.setText("" if guidance.can_calibrate else
+                            f"Not calibratable yet: {guidance.reason}.")
         if guidance.ready:
             self.readiness.set("ready: you can stop", "pass")
             self.stop_button.setDefault(True)
