@@ -55,7 +55,10 @@ def self_test(window, app) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     from PySide6.QtCore import QCoreApplication, Qt
+    from PySide6.QtGui import QIcon
     from PySide6.QtWidgets import QApplication
+
+    from magcal.resources import resource_path
 
     from .main_window import MainWindow
     from .settings import APPLICATION, ORGANISATION
@@ -65,6 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     app = QApplication.instance() or QApplication(sys.argv[:1])
     app.setOrganizationName(ORGANISATION)
     app.setApplicationName(APPLICATION)
+    app.setDesktopFileName("magcal-studio")  # matches packaging/magcal-studio.desktop
+    app.setWindowIcon(QIcon(str(resource_path("icons", "magcal.svg"))))
     apply_plot_theme()
     window = MainWindow(time_scale=args.time_scale, simulated=args.simulated or args.self_test)
     window.show()

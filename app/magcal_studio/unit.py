@@ -15,7 +15,6 @@ import numpy as np
 from PySide6.QtCore import QObject, QTimer, Signal
 
 from magcal.device.acquisition import Acquisition, AcquisitionStats, Samples
-from magcal.device.emulator import SampleSource
 from magcal.device.protocols import sensor_for_protocol
 from magcal.errors import InputError
 from magcal.recording import Recording
@@ -105,15 +104,9 @@ class UnitController(QObject):
         """The emulated unit on a pty. With ``time_scale`` k it sends k times its rate while
         its samples keep their own clock: the motion runs k times faster (tests, demos)."""
         sensor = sensor or sensor_for_protocol(protocol)
-        rate = self.simulated_rate_hz or sensor.rate_hz
-        acq = Acquisition.simulated(protocol, rate * self.time_scale, sensor=sensor,
-                                    **self.unit_options)
-        if self.time_scale != 1.0:
-            options = {k: self.unit_options[k] for k in ("seed", "motion_seconds")
-                       if k in self.unit_options}
-            acq.emulator.source = SampleSource(sensor, rate, **options)
-            acq.rate_hz = rate  # the samples' own rate (stamps protocols without a clock)
-        return acq
+        return Acquisition.simulated(protocol, self.simulated_rate_hz or sensor.rate_hz,
+                                     sensor=sensor, time_scale=self.time_scale,
+                                     **self.unit_options)
 
     def restart_simulated(self) -> None:
         """The simulated athlete follows the instructions: its scripted motion (which starts

@@ -51,7 +51,7 @@ def log_so3(rot):
     return v * angle / (2.0 * np.sin(angle))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # nogil: a GUI worker thread leaves the event loop free
 def ekf_pass(gyr, mag, dt, x0, p0, alignment0, q_field, r_mag, r_norm, gate_nis,
              exact_propagation, history_stride, gain_floor):
     """Run the filter once over all samples.

@@ -39,7 +39,7 @@ def _lag_rate(gyr, dt, k, bg, tau):
     return rate, rate - 0.5 * tau * slope
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def filter_pass(gyr, mag, dt, use, x0, p0, gyro_var, bias_walk_var, r_mag, r_norm, gate_nis):
     """Samples with ``use[k]`` false are predicted through, not measured.
 
@@ -103,7 +103,7 @@ def filter_pass(gyr, mag, dt, use, x0, p0, gyro_var, bias_walk_var, r_mag, r_nor
     return x, p, n_gated, OK, n
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def batch_normal_equations(gyr, mag, dt, weight, inv_sigma, window_start, params, centres,
                            bases, directions):
     """Residuals and normal-equation blocks of the batch problem at ``params``.

@@ -116,7 +116,7 @@ class EmulatedUnit:
                  garbage: float = 0.0, drop: float = 0.0, bad_crc: float = 0.0,
                  unplug_after: float | None = None, seed: int = 0,
                  link: str | os.PathLike | None = None, motion_seconds: float | None = None,
-                 log_send_times: bool = False,
+                 log_send_times: bool = False, time_scale: float = 1.0,
                  encoder: Encoder | None = None):
         self.sensor = sensor or sensor_for_protocol(protocol)
         self.protocol = protocol
@@ -124,8 +124,10 @@ class EmulatedUnit:
         for name, value in (("garbage", garbage), ("drop", drop), ("bad-crc", bad_crc)):
             if not 0.0 <= value <= 1.0:
                 raise InputError(f"--{name} {value} is not a fraction: use a value from 0 to 1")
-        if self.rate_hz <= 0:
-            raise InputError(f"rate {self.rate_hz} Hz is not positive: use e.g. --rate 100")
+        if self.rate_hz <= 0 or time_scale <= 0:
+            raise InputError(f"rate {self.rate_hz} Hz (time scale {time_scale}) is not positive: "
+                             "use e.g. --rate 100")
+        self.send_rate_hz = self.rate_hz * time_scale
         self.encoder = encoder or make_encoder(protocol, self.sensor)
         self.faults = {"garbage": garbage, "drop": drop, "bad_crc": bad_crc}
         self.seconds, self.unplug_after = seconds, unplug_after
@@ -204,16 +206,17 @@ class EmulatedUnit:
             while not (self._streaming.wait(0.1) or self._stop.is_set()):
                 pass
             start, sent_index = time.monotonic(), 0
-            last_index = math.ceil(end * self.rate_hz) if math.isfinite(end) else math.inf
+            last_index = math.ceil(end * self.send_rate_hz) if math.isfinite(end) else math.inf
             while not self._stop.is_set():
                 elapsed = time.monotonic() - start
                 if elapsed >= end:
                     break
-                due = min(int(elapsed * self.rate_hz) + 1, last_index)
+                due = min(int(elapsed * self.send_rate_hz) + 1, last_index)
                 if due > sent_index:
                     self._send(self._frames(due - sent_index), sent_index)
                     sent_index = due
-                self._stop.wait(max(0.0, sent_index / self.rate_hz - (time.monotonic() - start)))
+                ahead = sent_index / self.send_rate_hz - (time.monotonic() - start)
+                self._stop.wait(max(0.0, ahead))
             if end == self.unplug_after and not self._stop.is_set():
                 half = self._frames(1)[0]
                 self._write(half[:len(half) // 2])
