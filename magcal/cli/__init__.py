@@ -8,6 +8,7 @@ Each module here registers its sub-commands; :func:`main` turns every
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from .. import __version__
@@ -47,3 +48,6 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"magcal {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into e.g. `head`, which stopped reading
+        sys.stdout = open(os.devnull, "w")
+        return 0

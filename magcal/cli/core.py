@@ -15,6 +15,7 @@ from ..profile import build_profile, load_calibration, write_profile
 from ..recording import TIME, load_recording, write_atomic
 from ..sensors import load_sensor
 from ..simulate import MOTIONS, SCENARIOS, Simulator
+from ..validation import print_table2_demo
 
 
 def register(commands) -> None:
@@ -177,11 +178,7 @@ def run_demo(args) -> int:
 
 
 def _demo_table2(sim: Simulator, results: dict[str, Calibration], seed: int) -> None:
-    """Table 2 analogue on a second, different motion (when posture validation is present)."""
-    try:
-        from ..validation import print_table2_demo
-    except ImportError:
-        return
+    """Table 2 analogue on a second, different motion of the same simulated unit."""
     print()
     print_table2_demo({f"method {m}": results[m] for m in ("1", "2")}, sim.config,
                       seed=seed + 100)
