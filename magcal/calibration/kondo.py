@@ -85,93 +85,111 @@ def estimate_mag_noise(mag: np.ndarray) -> np.ndarray:
 
 def run_kondo(recording: Recording, method: int, sensitivity0: np.ndarray,
               offset0: np.ndarray, *, init: str, init_sigma_rel: float,
-              far_start: bool = False, settings: KondoSettings = KondoSettings(),
-              alignment0: np.ndarray | None = None) -> Calibration:
+              far_start: bool = False, settings: KondoSettings = KondoSettings()
+              ) -> Calibration:
     """Estimate with method 1 or 2 from initial sensitivity and offset."""
-    with_alignment = method == 2
-    n_state = 12 if with_alignment else 9
-    gyr = np.ascontiguousarray(recording.gyr)
-    mag = np.ascontiguousarray(recording.mag)
+    n_align = 3 if method == 2 else 0
+    gyr, mag = np.ascontiguousarray(recording.gyr), np.ascontiguousarray(recording.mag)
     dt = np.concatenate([[0.0], np.diff(recording.time)])
+    stride = max(1, len(recording) // HISTORY_POINTS)
     noise_floor = estimate_mag_noise(mag)
     mag_noise = (np.full(3, settings.mag_noise) if settings.mag_noise else
                  np.maximum(noise_floor, settings.min_mag_noise_rel * np.mean(sensitivity0)))
-    stride = max(1, len(recording) // HISTORY_POINTS)
-    alignment = np.eye(3) if alignment0 is None else np.array(alignment0, dtype=float)
     params = np.concatenate([sensitivity0, offset0])  # G, B; the alignment is kept apart
-    scale = np.mean(sensitivity0)
-    sigma0 = np.concatenate([init_sigma_rel * sensitivity0, np.full(3, init_sigma_rel * scale),
-                             np.full(3 if with_alignment else 0,
-                                     np.radians(settings.init_alignment_sigma_deg))])
-    p_params = np.diag(sigma0 ** 2)
-    gate = np.inf
-    passes, history = [], []
+    alignment = np.eye(3)
+    p_params = np.diag(_initial_sigma(sensitivity0, init_sigma_rel, n_align, settings) ** 2)
     annealing = settings.far_start_annealing if far_start else (1.0,)
     gain_floor = 0.05 * np.asarray(sensitivity0, dtype=float)
-    max_passes = settings.max_passes + len(annealing) - 1
-    for n_pass in range(1, max_passes + 1):
-        inflation = annealing[min(n_pass, len(annealing)) - 1]
-        m0 = (mag[0] - params[3:6]) / params[:3]
-        x0 = np.concatenate([m0 / np.linalg.norm(m0), params, np.zeros(n_state - 9)])
-        p0 = np.zeros((n_state, n_state))
-        p0[:3, :3] = np.eye(3) * (0.5 if far_start and n_pass == 1 else 0.1) ** 2
-        p0[3:, 3:] = p_params
-        previous = np.concatenate([params, kernel.log_so3(alignment)])
+    gate, passes, history = np.inf, [], []
+    for n_pass, inflation in enumerate(_pass_schedule(annealing, settings.max_passes), 1):
+        x0, p0 = _start(mag[0], params, p_params, n_align, wide=far_start and n_pass == 1)
         out = kernel.ekf_pass(gyr, mag, dt, x0, p0, alignment, settings.gyro_noise ** 2,
                               (inflation * mag_noise) ** 2, settings.norm_noise ** 2, gate,
                               settings.exact_propagation, stride,
                               gain_floor if inflation > 1.0 else np.zeros(3))
-        x, p, alignment, hist, sigma_hist, nis_sum, n_gated, residual_sq, status, at = out
+        x, p, new_alignment, hist, sigma_hist, nis_sum, n_gated, residual_sq, status, at = out
         if status != kernel.OK:
-            cause, what = DIVERGENCE[status]
-            raise CalibrationRefused(
-                f"method {method} diverged in pass {n_pass} at t = {recording.time[at]:.2f} s: "
-                f"{what}. Check that the recording is a calibration motion of this unit"
-                + (" (--init auto starts closer)" if init != "auto" else ""), cause=cause)
-        params = x[3:9].copy()
-        current = np.concatenate([params, kernel.log_so3(alignment)])[:n_state - 3]
-        change = np.abs(current - previous[:n_state - 3])
-        moved = float(np.max(change / np.sqrt(np.diag(p)[3:])))
-        relative = np.concatenate([change[:6] / np.mean(params[:3]), change[6:]])
-        settled = moved < settings.converged_sigma or relative.max() < settings.converged_relative
+            raise _divergence(method, n_pass, recording.time[at], status, init)
+        moved, settled = _movement(params, alignment, x, new_alignment, p, n_align, settings)
+        params, alignment = x[3:9].copy(), new_alignment
         history.append({"hist": hist, "sigma": sigma_hist})
         passes.append({"pass": n_pass, "nis_mean": nis_sum / len(mag), "gated": int(n_gated),
                        "innovation_rms": np.sqrt(residual_sq / len(mag)).tolist(),
-                       "max_change_sigma": moved})
+                       "mag_noise": mag_noise.tolist(), "max_change_sigma": moved})
         p_params = p[3:, 3:] * settings.pass_inflation
-        if not settings.mag_noise:
+        if not settings.mag_noise:  # covariance matching for the next pass
             mag_noise = np.maximum(noise_floor, passes[-1]["innovation_rms"])
-        if inflation > 1.0:
-            continue
-        gate = chi2_quantile(settings.gate_probability, 4)
-        n_final = n_pass - len(annealing) + 1
-        if n_final >= settings.min_passes and settled:
-            break
+        if inflation == 1.0:
+            gate = chi2_quantile(settings.gate_probability, 4)
+            if n_pass - len(annealing) + 1 >= settings.min_passes and settled:
+                break
     else:
         raise CalibrationRefused(
-            f"method {method} did not converge in {max_passes} passes from the "
+            f"method {method} did not converge in {n_pass} passes from the "
             f"{init} initial values (parameters still moving by {moved:.1f} sigma): "
             "use --init auto, or record a longer motion about all three axes",
             cause="no-convergence")
-    return _result(recording, method, x, p, alignment, history, passes, mag_noise, settings,
-                   init, sensitivity0, offset0)
+    return _result(recording, method, x, p, alignment, history, passes, settings, init,
+                   sensitivity0, offset0)
 
 
-def _result(recording, method, x, p, alignment, history, passes, mag_noise, settings, init,
+def _pass_schedule(annealing: tuple[float, ...], max_passes: int):
+    """Measurement-noise inflation per pass: the annealing passes, then up to ``max_passes``
+    at the true noise."""
+    yield from annealing[:-1]
+    yield from [1.0] * max_passes
+
+
+def _initial_sigma(sensitivity0, init_sigma_rel, n_align, settings) -> np.ndarray:
+    return np.concatenate([init_sigma_rel * np.asarray(sensitivity0),
+                           np.full(3, init_sigma_rel * np.mean(sensitivity0)),
+                           np.full(n_align, np.radians(settings.init_alignment_sigma_deg))])
+
+
+def _start(first_reading, params, p_params, n_align, wide: bool):
+    """State and covariance at the first sample: the field from the current parameters."""
+    m0 = (first_reading - params[3:6]) / params[:3]
+    x0 = np.concatenate([m0 / np.linalg.norm(m0), params, np.zeros(n_align)])
+    p0 = np.zeros((len(x0), len(x0)))
+    p0[:3, :3] = np.eye(3) * (0.5 if wide else 0.1) ** 2
+    p0[3:, 3:] = p_params
+    return x0, p0
+
+
+def _movement(params, alignment, x, new_alignment, p, n_align, settings):
+    """How far the parameters moved in this pass: in sigma, and whether that is settled."""
+    rotation = (kernel.log_so3(new_alignment) - kernel.log_so3(alignment))[:n_align]
+    change = np.abs(np.concatenate([x[3:9] - params, rotation]))
+    moved = float(np.max(change / np.sqrt(np.diag(p)[3:])))
+    relative = np.concatenate([change[:6] / np.mean(x[3:6]), change[6:]])
+    return moved, (moved < settings.converged_sigma
+                   or relative.max() < settings.converged_relative)
+
+
+def _divergence(method, n_pass, time_s, status, init) -> CalibrationRefused:
+    cause, what = DIVERGENCE[status]
+    return CalibrationRefused(
+        f"method {method} diverged in pass {n_pass} at t = {time_s:.2f} s: {what}. Check that "
+        "the recording is a calibration motion of this unit"
+        + (" (--init auto starts closer)" if init != "auto" else ""), cause=cause)
+
+
+def _result(recording, method, x, p, alignment, history, passes, settings, init,
             sensitivity0, offset0) -> Calibration:
     sigma = np.sqrt(np.diag(p))
     uncertainty = {"sensitivity": sigma[3:6].tolist(), "offset": sigma[6:9].tolist()}
     if method == 2:
         uncertainty["alignment_rotvec_deg"] = np.degrees(sigma[9:12]).tolist()
         uncertainty["alignment_zyz_deg"] = _zyz_sigma(alignment, p[9:12, 9:12]).tolist()
+    last = passes[-1]
     return Calibration(
         method=f"kondo-{method}", offset=x[6:9], soft_iron=np.diag(x[3:6]), alignment=alignment,
         uncertainty=uncertainty, history=_history(recording, history, method),
-        diagnostics={"passes": passes, "mag_noise": mag_noise.tolist(), "init": init,
+        diagnostics={"passes": passes, "mag_noise": last["mag_noise"], "init": init,
                      "init_sensitivity": list(map(float, sensitivity0)),
                      "init_offset": list(map(float, offset0)), "settings": asdict(settings),
-                     "innovation_rms": passes[-1]["innovation_rms"],
-                     "nis_mean": passes[-1]["nis_mean"], "gated": passes[-1]["gated"]})
+                     "innovation_rms": last["innovation_rms"], "nis_mean": last["nis_mean"],
+                     "gated": last["gated"]})
 
 
 def _zyz_sigma(alignment: np.ndarray, cov_delta: np.ndarray) -> np.ndarray:
