@@ -8,7 +8,8 @@ from pathlib import Path
 from PySide6.QtCore import Qt
 from PySide6.QtGui import QAction, QKeySequence
 from PySide6.QtWidgets import (QDockWidget, QFileDialog, QHBoxLayout, QListWidget, QMainWindow,
-                               QMessageBox, QPushButton, QStackedWidget, QVBoxLayout, QWidget)
+                               QMessageBox, QPushButton, QSizePolicy, QStackedWidget,
+                               QVBoxLayout, QWidget)
 
 import magcal
 from magcal.errors import InputError
@@ -75,7 +76,11 @@ class MainWindow(QMainWindow):
     def _build_central(self) -> None:
         self.steps = QListWidget()
         self.steps.addItems([f"{i}. {page.title}" for i, page in enumerate(self.pages, 1)])
-        self.steps.setFixedWidth(self.steps.sizeHintForColumn(0) + 24)
+        # As wide as the longest step in the font it is shown in (the platform's may differ).
+        self.steps.setSizeAdjustPolicy(QListWidget.SizeAdjustPolicy.AdjustToContents)
+        self.steps.setSpacing(3)
+        self.steps.setSizePolicy(QSizePolicy.Policy.Fixed, QSizePolicy.Policy.Expanding)
+        self.steps.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
         self.steps.itemClicked.connect(lambda item: self.go_to_step(self.steps.row(item)))
         self.stack = QStackedWidget()
         for page in self.pages:

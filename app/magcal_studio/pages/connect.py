@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from PySide6.QtCore import QTimer
-from PySide6.QtWidgets import QComboBox, QFormLayout, QHBoxLayout, QPushButton, QToolButton
+from PySide6.QtWidgets import (QComboBox, QFormLayout, QHBoxLayout, QLabel, QPushButton,
+                               QToolButton)
 from serial.tools import list_ports
 
 from magcal.device.protocols import PROTOCOLS
@@ -38,10 +39,10 @@ class ConnectPage(Page):
         self.sensor.currentTextChanged.connect(self._sensor_chosen)
         self.connect_button = QPushButton("&Connect", default=True)
         self.connect_button.clicked.connect(self.toggle_connection)
-        self.state = Badge("disconnected")
-        self.rate = Badge("rate -")
-        self.errors = Badge("errors 0")
-        self.samples = Badge("samples 0")
+        self.state = Badge("disconnected", widest="not connected")
+        self.rate = Badge("rate -", widest="0000 Hz")
+        self.errors = Badge("errors 0", widest="errors 00000")
+        self.samples = Badge("samples 0", widest="samples 00000000")
         port_row = QHBoxLayout()
         port_row.addWidget(self.port, 1)
         port_row.addWidget(rescan)
@@ -52,8 +53,10 @@ class ConnectPage(Page):
         badges = QHBoxLayout()
         for widget in (self.connect_button, self.state, self.samples, self.rate, self.errors):
             badges.addWidget(widget)
-        badges.addStretch(1)
         self.plots = LivePlots(context.unit.latest)
+        badges.addStretch(1)
+        badges.addWidget(QLabel("Plot the last"))
+        badges.addWidget(self.plots.window)
         self.body.addLayout(form)
         self.body.addLayout(badges)
         self.body.addWidget(self.plots, 1)

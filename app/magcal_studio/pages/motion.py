@@ -34,8 +34,8 @@ class MotionPage(Page):
     def __init__(self, context, parent=None):
         super().__init__(context, parent)
         self.picture = SegmentPicture()
-        self.elapsed = Badge("0 s recorded")
-        self.readiness = Badge("starting", "idle")
+        self.elapsed = Badge("0 s recorded", widest="000 s recorded")
+        self.readiness = Badge("starting", widest="calibratable, keep moving")
         self.hint = QLabel(wordWrap=True)
         font = self.hint.font()
         font.setPointSizeF(font.pointSizeF() * 1.4)

@@ -1,16 +1,25 @@
-"""A small status badge: text with an outline in the state's colour."""
+"""A small status badge: text with an outline in the state's colour.
+
+``widest`` is the longest text the badge will show: its width is reserved, so that a count
+that grows neither gets clipped nor pushes the badges beside it around.
+"""
 
 from __future__ import annotations
 
+from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QLabel
 
 from .theme import state_colour
 
 
 class Badge(QLabel):
-    def __init__(self, text: str = "", state: str = "idle", parent=None):
+    def __init__(self, text: str = "", state: str = "idle", widest: str = "", parent=None):
         super().__init__(parent)
         self.state = ""
+        self.setAlignment(Qt.AlignmentFlag.AlignCenter)
+        if widest:  # measured with the style sheet on: its padding and border count
+            self.set(widest, state)
+            self.setMinimumWidth(self.sizeHint().width())
         self.set(text, state)
 
     def set(self, text: str, state: str = "idle") -> None:

@@ -11,11 +11,11 @@ from typing import Callable
 
 import pyqtgraph as pg
 from PySide6.QtCore import QEvent, QObject, QTimer
-from PySide6.QtWidgets import QDoubleSpinBox, QFormLayout, QVBoxLayout, QWidget
+from PySide6.QtWidgets import QDoubleSpinBox, QVBoxLayout, QWidget
 
 from magcal.device.acquisition import Samples
 
-from .theme import AXIS_PENS
+from .theme import AXIS_PENS, align_left_axes
 
 REDRAW_MS = 30
 CHANNELS = (("gyr", "gyroscope", "rad/s"), ("acc", "accelerometer", "m/s\u00b2"),
@@ -36,6 +36,8 @@ class _PaintCounter(QObject):
 
 
 class LivePlots(QWidget):
+    """The three sensors' plots; ``window`` (the plotted seconds) is for the page to place."""
+
     def __init__(self, source: Callable[[float], Samples | None], parent=None,
                  window_s: float = 10.0):
         super().__init__(parent)
@@ -59,15 +61,13 @@ class LivePlots(QWidget):
                                 for i in range(3)]
             self.plots.append(plot)
         self.plots[-1].setLabel("bottom", "time before now", units="s")
+        align_left_axes(self.plots)
         self.window.valueChanged.connect(self._set_time_range)
         self._set_time_range(window_s)
         self.painted = _PaintCounter(self)
         self.layout_widget.viewport().installEventFilter(self.painted)
-        form = QFormLayout()
-        form.addRow("Window", self.window)
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
-        layout.addLayout(form)
         layout.addWidget(self.layout_widget, 1)
         self.timer = QTimer(self, interval=REDRAW_MS, timeout=self.redraw)
         self.redraws = 0

@@ -12,51 +12,62 @@ from PySide6.QtGui import QPalette
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
 from ..report_plot import continuous_yaw
-from .theme import AXIS_PENS, palette_colour, series_pen
+from .theme import AXIS_PENS, align_left_axes, palette_colour, series_pen
 
-PARAMETERS = (("sensitivity", "sensitivity G (raw per unit field)"), ("offset", "offset b (raw)"))
+PARAMETERS = (("sensitivity", "sensitivity G (raw per unit field)"), ("offset", "offset B (raw)"))
+LIVE_TITLES = ("sensitivity G", "offset B (raw)")  # the live plot is narrow: short titles
 ANGLES = ("roll", "pitch", "yaw")
 
 
-def _stacked(rows: int, titles, parent=None) -> tuple[pg.GraphicsLayoutWidget, list]:
-    layout = pg.GraphicsLayoutWidget(parent)
-    plots = []
-    for row, title in enumerate(titles):
-        plot = layout.addPlot(row=row, col=0, title=title)
-        plot.showGrid(x=True, y=True, alpha=0.25)
-        plot.setClipToView(True)
-        plot.setDownsampling(mode="peak")
-        if plots:
-            plot.setXLink(plots[0])
-        plots.append(plot)
-    return layout, plots
-
-
 class _Stack(QWidget):
-    def __init__(self, titles, parent=None):
+    """Plots stacked in a column, x-linked, with a common left-axis width; with
+    ``legend_columns`` > 0, a legend row above them (a legend inside a plot would cover the curves)."""
+
+    def __init__(self, titles, legend_columns: int = 0, parent=None):
         super().__init__(parent)
-        self.layout_widget, self.plots = _stacked(len(titles), titles)
+        self.layout_widget = pg.GraphicsLayoutWidget()
+        self.legend = None
+        if legend_columns:
+            self.legend = pg.LegendItem(colCount=legend_columns, frame=False)
+            self.layout_widget.addItem(self.legend, row=0, col=0)
+        self.plots = []
+        for row, title in enumerate(titles, 1):
+            plot = self.layout_widget.addPlot(row=row, col=0, title=title)
+            plot.showGrid(x=True, y=True, alpha=0.25)
+            if self.plots:
+                plot.setXLink(self.plots[0])
+            self.plots.append(plot)
+        align_left_axes(self.plots)
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.addWidget(self.layout_widget)
 
+    def thin_long_curves(self) -> None:
+        """Peak downsampling and clipping to the view: for curves of many thousand points."""
+        for plot in self.plots:
+            plot.setClipToView(True)
+            plot.setDownsampling(mode="peak")
+
     def clear(self) -> None:
         for plot in self.plots:
             plot.clear()
-            if plot.legend:
-                plot.legend.clear()
+        if self.legend is not None:
+            self.legend.clear()
+
+    def name_curve(self, curve, name: str) -> None:
+        self.legend.addItem(curve, name)
 
 
 class ConvergencePlot(_Stack):
     """Each method's parameters through its filter passes, with the +-1 sigma band."""
 
     def __init__(self, parent=None):
-        super().__init__([title for _, title in PARAMETERS], parent)
+        super().__init__([title for _, title in PARAMETERS], legend_columns=3, parent=parent)
+        self.thin_long_curves()
         self.plots[-1].setLabel("bottom", "filter pass (fraction of the recording)")
 
     def show_histories(self, calibrations: dict) -> None:
         self.clear()
-        self.plots[0].addLegend(offset=(-10, 5))
         styles = (pg.QtCore.Qt.PenStyle.SolidLine, pg.QtCore.Qt.PenStyle.DashLine,
                   pg.QtCore.Qt.PenStyle.DotLine)
         ranges: dict[str, list[float]] = {}
@@ -71,8 +82,9 @@ class ConvergencePlot(_Stack):
                 ranges.setdefault(key, []).extend(np.percentile(value, [1, 99]))
                 for axis in range(3):
                     pen = pg.mkPen(AXIS_PENS[axis], width=1.5, style=styles[index % 3])
-                    name = f"{label} {'xyz'[axis]}" if key == "sensitivity" else None
-                    plot.plot(x, value[:, axis], pen=pen, name=name)
+                    curve = plot.plot(x, value[:, axis], pen=pen)
+                    if key == "sensitivity":
+                        self.name_curve(curve, f"{label} {'xyz'[axis]}")
                     fill = pg.mkColor(AXIS_PENS[axis])
                     fill.setAlpha(40)
                     plot.addItem(pg.FillBetweenItem(
@@ -89,10 +101,11 @@ class LiveEstimatePlot(_Stack):
     """Method 1's estimates, re-run on the motion so far, against elapsed time."""
 
     def __init__(self, parent=None):
-        super().__init__([title for _, title in PARAMETERS], parent)
+        super().__init__(LIVE_TITLES, parent=parent)  # a few points: no clipping, no thinning
         self.plots[-1].setLabel("bottom", "motion time", units="s")
-        self.curves = [[plot.plot(pen=pg.mkPen(AXIS_PENS[a], width=1.5), symbol="o",
-                                  symbolSize=4, symbolBrush=AXIS_PENS[a]) for a in range(3)]
+        self.curves = [[plot.plot(pen=pg.mkPen(AXIS_PENS[a], width=2), symbol="o",
+                                  symbolSize=5, symbolPen=None, symbolBrush=AXIS_PENS[a])
+                        for a in range(3)]
                        for plot in self.plots]
         self.reset()
 
@@ -117,12 +130,12 @@ class PosturePlot(_Stack):
     """Roll, pitch and yaw over time for each estimator (the paper's Figs. 3-5)."""
 
     def __init__(self, parent=None):
-        super().__init__([f"{a} (deg)" for a in ANGLES], parent)
+        super().__init__([f"{a} (deg)" for a in ANGLES], legend_columns=4, parent=parent)
+        self.thin_long_curves()
         self.plots[-1].setLabel("bottom", "time", units="s")
 
     def show_estimates(self, time: np.ndarray, euler: dict[str, np.ndarray]) -> None:
         self.clear()
-        self.plots[0].addLegend(offset=(-10, 5))
         like = euler.get("reference", np.zeros((len(time), 3)))[:, 2]
         like = np.where(np.isfinite(like), like, 0.0)
         for index, (name, angles) in enumerate(euler.items()):
@@ -130,7 +143,7 @@ class PosturePlot(_Stack):
             angles[:, 2] = continuous_yaw(angles[:, 2], like)
             pen = (pg.mkPen(palette_colour(QPalette.ColorRole.Text), width=2,
                             style=pg.QtCore.Qt.PenStyle.DashLine) if name == "reference"
-                   else series_pen(index, len(euler)))
-            for axis, plot in enumerate(self.plots):
-                plot.plot(time, angles[:, axis], pen=pen, name=name if axis == 0 else None,
-                          connect="finite")
+                   else series_pen(index))
+            curves = [plot.plot(time, angles[:, axis], pen=pen, connect="finite")
+                      for axis, plot in enumerate(self.plots)]
+            self.name_curve(curves[0], name)

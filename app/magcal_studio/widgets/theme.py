@@ -11,6 +11,9 @@ STATE_COLOURS = {"pass": QColor(46, 160, 67), "ok": QColor(46, 160, 67),
                  "warn": QColor(210, 140, 0), "fail": QColor(215, 58, 73),
                  "error": QColor(215, 58, 73), "idle": None}
 AXIS_PENS = ("#e4572e", "#29a36a", "#2e86de")  # x, y, z: distinguishable on dark and light
+# Series of a comparison (Okabe-Ito, colour-blind safe, without its yellow: unreadable on white).
+SERIES_COLOURS = ("#d55e00", "#e69f00", "#009e73", "#0072b2", "#cc79a7", "#56b4e9", "#999999")
+AXIS_WIDTH_PX = 56  # stacked plots share one left-axis width, so their x axes line up
 
 
 def palette_colour(role: QPalette.ColorRole) -> QColor:
@@ -27,5 +30,11 @@ def apply_plot_theme() -> None:
                         foreground=palette_colour(QPalette.ColorRole.Text))
 
 
-def series_pen(index: int, count: int, width: float = 1.5):
-    return pg.mkPen(pg.intColor(index, hues=max(count, 3)), width=width)
+def series_pen(index: int, width: float = 1.5):
+    return pg.mkPen(SERIES_COLOURS[index % len(SERIES_COLOURS)], width=width)
+
+
+def align_left_axes(plots) -> None:
+    """One left-axis width for plots stacked in a column (tick labels such as -1000 fit)."""
+    for plot in plots:
+        plot.getAxis("left").setWidth(AXIS_WIDTH_PX)
