@@ -7,9 +7,8 @@ from pathlib import Path
 
 from PySide6.QtCore import Qt
 from PySide6.QtGui import QAction, QKeySequence
-from PySide6.QtWidgets import (QDockWidget, QFileDialog, QHBoxLayout, QListWidget, QMainWindow,
-                               QMessageBox, QPushButton, QSizePolicy, QStackedWidget,
-                               QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QDockWidget, QFileDialog, QHBoxLayout, QMainWindow, QMessageBox,
+                               QPushButton, QStackedWidget, QVBoxLayout, QWidget)
 
 import magcal
 from magcal.errors import InputError
@@ -28,6 +27,7 @@ from .widgets.badge import Badge
 from .widgets.library_view import LibraryView, describe
 from .widgets.log_view import LogView, QtLogHandler
 from .widgets.message_bar import MessageBar
+from .widgets.step_list import StepList
 from .workers import JobRunner
 
 log = logging.getLogger("magcal_studio")
@@ -74,13 +74,7 @@ class MainWindow(QMainWindow):
 
     # -- layout -------------------------------------------------------------------------------
     def _build_central(self) -> None:
-        self.steps = QListWidget()
-        self.steps.addItems([f"{i}. {page.title}" for i, page in enumerate(self.pages, 1)])
-        # As wide as the longest step in the font it is shown in (the platform's may differ).
-        self.steps.setSizeAdjustPolicy(QListWidget.SizeAdjustPolicy.AdjustToContents)
-        self.steps.setSpacing(3)
-        self.steps.setSizePolicy(QSizePolicy.Policy.Fixed, QSizePolicy.Policy.Expanding)
-        self.steps.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+        self.steps = StepList([f"{i}. {page.title}" for i, page in enumerate(self.pages, 1)])
         self.steps.itemClicked.connect(lambda item: self.go_to_step(self.steps.row(item)))
         self.stack = QStackedWidget()
         for page in self.pages:

@@ -64,6 +64,25 @@ def make_window(qtbot):
 
 
 @pytest.fixture
+def dark_palette(qapp):
+    """A dark Fusion palette for one test (the plots follow it), the previous one restored."""
+    from PySide6.QtGui import QColor, QPalette
+    previous_style, previous = qapp.style().name(), qapp.palette()
+    qapp.setStyle("Fusion")
+    palette = QPalette(QColor(53, 53, 56))  # derives every role from a dark button colour
+    for role, rgb in ((QPalette.ColorRole.Base, (30, 30, 32)),
+                      (QPalette.ColorRole.Text, (220, 220, 220)),
+                      (QPalette.ColorRole.Highlight, (42, 130, 218))):
+        palette.setColor(role, QColor(*rgb))
+    qapp.setPalette(palette)
+    apply_plot_theme()
+    yield palette
+    qapp.setStyle(previous_style)
+    qapp.setPalette(previous)
+    apply_plot_theme()
+
+
+@pytest.fixture
 def screenshot():
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
 

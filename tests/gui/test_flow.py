@@ -26,11 +26,21 @@ def start_session(window, qtbot, athlete="A017", segment="forearm"):
     qtbot.waitUntil(lambda: window.stack.currentWidget() is window.motion_page, timeout=15000)
 
 
+def texts_fit(window) -> bool:
+    """Every step name and every badge shows its whole text (nothing elided or clipped)."""
+    from magcal_studio.widgets.badge import Badge
+    steps = window.steps
+    badges = [b for b in window.findChildren(Badge) if b.isVisible()]
+    return (steps.viewport().width() >= steps.sizeHintForColumn(0) + 2 * steps.spacing()
+            and all(b.width() >= b.sizeHint().width() for b in badges))
+
+
 def test_guided_calibration_exports_the_profile_calibrate_gives(make_window, qtbot,
                                                                  screenshot):
     window = make_window()
     qtbot.waitUntil(lambda: window.connect_page.plots.redraws > 5, timeout=10000)
     assert window.connect_page.state.text() == "connected"
+    qtbot.waitUntil(lambda: texts_fit(window), timeout=2000)
     screenshot(window, "1-connect")
     qtbot.waitUntil(lambda: window.context.unit.stats().samples > 50, timeout=10000)
     window.next_button.click()
@@ -47,6 +57,7 @@ def test_guided_calibration_exports_the_profile_calibrate_gives(make_window, qtb
     assert motion.readiness.text() == "ready: you can stop"
     assert motion.hint.text() == "Enough motion recorded: you can stop now."
     assert motion.live.time, "method 1 ran live"
+    qtbot.waitUntil(lambda: texts_fit(window), timeout=2000)
     screenshot(window, "4-motion")
     motion.stop_button.click()
     assert window.stack.currentWidget() is window.compute_page
@@ -78,6 +89,24 @@ def test_guided_calibration_exports_the_profile_calibrate_gives(make_window, qtb
                                    atol=1e-12)
     window.library.refresh()
     assert window.library.tree.topLevelItem(0).childCount() == len(METHODS)
+
+
+def test_dark_palette_pages(make_window, qtbot, saved_recording, dark_palette, screenshot):
+    """The plots and pictures follow a dark palette; screenshots of it for a look."""
+    from PySide6.QtGui import QPalette
+    window = make_window()
+    qtbot.waitUntil(lambda: window.connect_page.plots.redraws > 5, timeout=10000)
+    qtbot.waitUntil(lambda: texts_fit(window), timeout=2000)
+    base = dark_palette.color(QPalette.ColorRole.Base)
+    assert window.connect_page.plots.layout_widget.backgroundBrush().color() == base
+    screenshot(window, "dark-1-connect")
+    window.open_recording(saved_recording)
+    qtbot.waitUntil(lambda: window.stack.currentWidget() is window.results_page, timeout=60000)
+    results = window.results_page
+    assert results.posture.layout_widget.backgroundBrush().color() == base
+    for index in range(results.tabs.count()):
+        results.tabs.setCurrentIndex(index)
+        screenshot(window, f"dark-6-results-{index}-{results.tabs.tabText(index).split()[0]}")
 
 
 def test_unplug_mid_motion_keeps_the_recording(make_window, qtbot):

@@ -50,8 +50,8 @@ class ComputePage(Page):
     def start(self) -> None:
         if self.job or not self.recording_path:
             return
-        self.say(f"Computing methods {', '.join(tasks.METHODS)} on "
-                 f"{self.recording_path.name}. The athlete may relax.")
+        methods = ", ".join(tasks.method_label(m) for m in tasks.METHODS)
+        self.say(f"Computing {methods} from {self.recording_path.name}. The athlete may relax.")
         self.outcome = "running"
         self.progress.setValue(0)
         self._buttons(running=True)
@@ -65,7 +65,7 @@ class ComputePage(Page):
     def cancel(self) -> None:
         if self.job:
             self.job.cancel()
-            self.status.setText("cancelling after the current step...")
+            self.status.setText("Cancelling after the current step...")
 
     def _buttons(self, running: bool) -> None:
         self.cancel_button.setEnabled(running)
@@ -81,20 +81,20 @@ class ComputePage(Page):
         for method, reason in result.refusals.items():
             self.context.messages.show_message(
                 f"{tasks.method_label(method)} refused: {reason}", "warn")
-        self.status.setText("done")
+        self.status.setText("Done.")
         self.computed.emit(result)
 
     def _on_failed(self, message: str) -> None:
         self.outcome = "failed"
         self.status.setText(f"The calibration was refused: {message}")
-        self.say("This recording cannot be calibrated. Record the motion again, following the "
-                 "hint below.")
+        self.say("This recording cannot be calibrated (reason below): press 'Record the motion "
+                 "again' and follow the hints.")
         self.context.messages.show_message(message, "error")
 
     def _on_cancelled(self) -> None:
         self.outcome = "cancelled"
-        self.status.setText("Cancelled: nothing was computed. The recording is kept: "
-                            "press Compute again, or record the motion again.")
+        self.status.setText("Cancelled: nothing was computed. The recording is kept: press "
+                            "'Compute again' or 'Record the motion again'.")
         log.info("computation cancelled")
 
     def _on_done(self) -> None:

@@ -178,11 +178,11 @@ class MotionPage(Page):
             bar.setToolTip(f"{degrees:.0f} deg")
         self.coverage.set_counts(guidance.coverage)
         self.coverage_label.setText(f"{guidance.covered_percent:.0f} % of the regions" if
-                                    self.calibration else "shown once method 1 has a first "
-                                    "estimate")
+                                    self.calibration else "coverage appears once method 1 has a "
+                                    "first estimate")
         self.hint.setText(guidance.hint)
         self.reason.setText("" if guidance.can_calibrate else
-                            f"Not calibratable yet: {guidance.reason}.")
+                            f"Cannot calibrate yet: {guidance.reason}.")
         if guidance.ready:
             self.readiness.set("ready: you can stop", "pass")
             self.stop_button.setDefault(True)

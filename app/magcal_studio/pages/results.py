@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtGui import QFontDatabase
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QHBoxLayout, QLabel,
-                               QPlainTextEdit, QPushButton, QSlider, QTableWidget,
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QHBoxLayout, QHeaderView,
+                               QLabel, QPlainTextEdit, QPushButton, QSlider, QTableWidget,
                                QTableWidgetItem, QTabWidget, QTreeWidget, QTreeWidgetItem,
                                QVBoxLayout, QWidget)
 
@@ -26,12 +26,26 @@ from .base import Page
 log = logging.getLogger("magcal_studio")
 REPLAY_MS = 33
 TABLE1_ROWS = [("sensitivity", axis, f"G{axis}") for axis in "xyz"] + \
-    [("offset", axis, f"B{axis}") for axis in "xyz"] + \
-    [("alignment_zyz_deg", name, f"{name} (deg)") for name in ("psi", "theta", "phi")]
+    [("offset", axis, f"B{axis} (raw)") for axis in "xyz"] + \
+    [("alignment_zyz_deg", name, f"{symbol} (deg)")
+     for name, symbol in (("psi", "\u03c8"), ("theta", "\u03b8"), ("phi", "\u03c6"))]
+TABLE1_TIP = ("G: sensitivity (raw units per unit field), B: offset (raw units), \u03c8 \u03b8 "
+              "\u03c6: Z-Y-Z alignment angles; \u00b1 1 sigma where the method estimates it")
 
 
-def _cell(value: float, sigma: float | None = None) -> str:
-    return f"{value:.4g}" if sigma is None else f"{value:.4g} \u00b1 {sigma:.2g}"
+def _decimals(sigmas: list[float]) -> int | None:
+    """Decimals that show the smallest sigma of a row with two significant digits."""
+    positive = [s for s in sigmas if s > 0]
+    if not positive:
+        return None
+    return int(np.clip(1 - np.floor(np.log10(min(positive))), 0, 6))
+
+
+def _cell(value: float, sigma: float | None, decimals: int | None) -> str:
+    if decimals is None:
+        return f"{value:.4g}"
+    text = f"{value:.{decimals}f}"
+    return text if sigma is None else f"{text} \u00b1 {sigma:.{decimals}f}"
 
 
 class ResultsPage(Page):
@@ -44,7 +58,9 @@ class ResultsPage(Page):
         self.result: tasks.SessionResult | None = None
         self.saved: list[Path] = []
         self.tabs = QTabWidget()
-        self.table1 = QTableWidget()
+        self.table1 = QTableWidget(toolTip=TABLE1_TIP, alternatingRowColors=True)
+        self.table1.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
+        self.table1.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.Stretch)
         self.quality = QTreeWidget()
         self.quality.setHeaderLabels(["method / number", "value", "verdict", "reason"])
         self.convergence = ConvergencePlot()
@@ -131,12 +147,13 @@ class ResultsPage(Page):
             index = "xyz".index(axis) if axis in "xyz" else ("psi", "theta", "phi").index(axis)
             nominal = {"sensitivity": getattr(sensor, "nominal_sensitivity", None),
                        "offset": getattr(sensor, "nominal_offset", None)}.get(key)
-            self._set(row, 0, _cell(nominal[index]) if nominal is not None else "-")
-            for column, cal in enumerate(result.calibrations.values(), 1):
-                value = np.asarray(getattr(cal, key))[index]
-                sigma = cal.uncertainty.get(key)
-                self._set(row, column, _cell(value, sigma[index] if sigma is not None else None))
-        self.table1.resizeColumnsToContents()
+            self._set(row, 0, f"{nominal[index]:g}" if nominal is not None else "-")
+            cells = [(np.asarray(getattr(cal, key))[index], cal.uncertainty.get(key))
+                     for cal in result.calibrations.values()]
+            cells = [(value, None if sigma is None else sigma[index]) for value, sigma in cells]
+            decimals = _decimals([sigma for _, sigma in cells if sigma is not None])
+            for column, (value, sigma) in enumerate(cells, 1):
+                self._set(row, column, _cell(value, sigma, decimals))
 
     def _set(self, row: int, column: int, text: str) -> None:
         item = QTableWidgetItem(text)

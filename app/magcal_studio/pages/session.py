@@ -35,8 +35,8 @@ class SessionPage(Page):
 
     def __init__(self, context, parent=None):
         super().__init__(context, parent)
-        self.say("Enter the athlete, the body segment the sensor is strapped to, and the "
-                 "sensor unit's id (written on the unit).")
+        self.say("Enter the athlete id, the body segment the sensor is strapped to, and the "
+                 "id written on the sensor unit.")
         self.athlete = QLineEdit(placeholderText="e.g. A017")
         self.segment = QComboBox()
         self.segment.addItems(SEGMENTS)

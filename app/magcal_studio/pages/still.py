@@ -32,7 +32,7 @@ class StillPage(Page):
 
     def __init__(self, context, parent=None):
         super().__init__(context, parent)
-        self.progress = QProgressBar(maximum=100, format="still: %p %")
+        self.progress = QProgressBar(maximum=100, format="held still: %p %")
         self.picture = SegmentPicture()
         self.body.addWidget(self.progress)
         self.body.addWidget(self.picture, 1)
@@ -52,10 +52,13 @@ class StillPage(Page):
             return
         self.picture.set_segment(details.segment, details.side
                                  if details.segment_label != details.segment else "")
-        self.say(f"Please hold the {details.segment_label} completely still for "
-                 f"{HOLD_STILL_S:.0f} seconds.")
+        self.say(self._hold_still(details.segment_label))
         self.progress.setValue(0)
         self._timer.start()
+
+    @staticmethod
+    def _hold_still(segment: str) -> str:
+        return f"Hold the {segment} completely still for {HOLD_STILL_S:.0f} seconds."
 
     def leaving(self) -> None:
         self._timer.stop()
@@ -70,7 +73,7 @@ class StillPage(Page):
         still = still_seconds(samples.to_recording())
         if still == 0.0 and self.progress.value() > 0:
             self.moved += 1
-            self.say("Movement detected. Please hold still again, without moving at all.")
+            self.say("It moved. " + self._hold_still(self.context.session.segment_label))
         self.progress.setValue(int(100 * min(still / HOLD_STILL_S, 1.0)))
         if still >= HOLD_STILL_S:
             self._timer.stop()

@@ -138,12 +138,16 @@ class PosturePlot(_Stack):
         self.clear()
         like = euler.get("reference", np.zeros((len(time), 3)))[:, 2]
         like = np.where(np.isfinite(like), like, 0.0)
-        for index, (name, angles) in enumerate(euler.items()):
+        estimates = [name for name in euler if name != "reference"]
+        for name, angles in euler.items():
             angles = angles.copy()
             angles[:, 2] = continuous_yaw(angles[:, 2], like)
+            reference = name == "reference"
             pen = (pg.mkPen(palette_colour(QPalette.ColorRole.Text), width=2,
-                            style=pg.QtCore.Qt.PenStyle.DashLine) if name == "reference"
-                   else series_pen(index))
+                            style=pg.QtCore.Qt.PenStyle.DashLine) if reference
+                   else series_pen(estimates.index(name)))
             curves = [plot.plot(time, angles[:, axis], pen=pen, connect="finite")
                       for axis, plot in enumerate(self.plots)]
+            for curve in curves if reference else ():
+                curve.setZValue(1)  # the reference stays visible on top of the estimates
             self.name_curve(curves[0], name)
