@@ -56,13 +56,19 @@ def test_profile_keeps_a_rotation_and_valid_uncertainty(hard):
     assert refined.uncertainty["time_offset_s"] < 1e-3
 
 
-def test_uncertainty_is_honest_on_most_seeds():
-    """NEES of the 16 global parameters within its 99 % chi-square bound in most seeds."""
-    config = replace(SCENARIOS["hard"], duration_s=40.0)
+@pytest.mark.parametrize("config", [
+    replace(SCENARIOS["hard"], duration_s=40.0),
+    # 4x the gyro noise: the random walk of the predicted directions then rivals the
+    # magnetometer noise, and a covariance ignoring it is ~7x too optimistic
+    replace(SCENARIOS["hard"], duration_s=30.0, gyro_noise=0.04)],
+    ids=["hard", "noisy-gyro"])
+def test_uncertainty_is_honest_on_most_seeds(config):
+    """NEES of the 16 global parameters within its 95 % chi-square band in most seeds."""
+    low, high = chi2.ppf([0.025, 0.975], df=16)
     values = [nees(calibrate(rec, "refined"), truth)
               for rec, truth in (simulate(config, seed) for seed in (1, 2, 3))]
-    assert sum(v < chi2.ppf(0.99, df=16) for v in values) >= 2, values
-    assert all(v < 3 * chi2.ppf(0.99, df=16) for v in values), values
+    assert sum(low <= v <= high for v in values) >= 2, values
+    assert all(v < chi2.ppf(0.999, df=16) for v in values), values
 
 
 def test_magnet_bump_is_rejected_and_counted():

@@ -105,7 +105,7 @@ def filter_pass(gyr, mag, dt, use, x0, p0, gyro_var, bias_walk_var, r_mag, r_nor
 
 @njit(cache=True, nogil=True)
 def batch_normal_equations(gyr, mag, dt, weight, inv_sigma, window_start, params, centres,
-                           bases, directions):
+                           bases, directions, gyro_var):
     """Residuals and normal-equation blocks of the batch problem at ``params``.
 
     ``params = [K (9), b (3), bg (3), tau (1), u (2 per window)]``; window ``w`` starts at
@@ -113,8 +113,17 @@ def batch_normal_equations(gyr, mag, dt, weight, inv_sigma, window_start, params
     ``normalise(centres[w] + bases[w] @ u_w)`` in the body frame at its first sample.
     Residuals are ``weight * (M - K m_seen - b) / sigma`` per axis.
 
-    Returns ``(residuals (n, 3), H_gg, g_g, H_gw (W, 16, 2), H_ww (W, 2, 2), g_w (W, 2))``
-    with ``H = J^T J``, ``g = J^T r`` (``J`` the Jacobian of the residuals).
+    Returns ``(residuals (n, 3), H_gg, g_g, H_gw (W, 16, 2), H_ww (W, 2, 2), g_w (W, 2),
+    C_gyro (16, 16))`` with ``H = J^T J``, ``g = J^T r`` (``J`` the Jacobian of the residuals).
+
+    ``C_gyro`` is what the gyro's white noise (variance ``gyro_var`` per axis, zero to skip)
+    adds to ``J^T Cov(r) J`` after the window directions are eliminated: the noise drives a
+    random walk of the predicted direction, so it moves every later residual of its window
+    together. With ``c_k`` the sensitivity of ``J^T r`` to the mean rate ``w_k`` of step ``k``
+    (a backward sum over the window, like ``dm_dbg`` forward) reduced by the window's Schur
+    complement, a gyro sample enters two steps by halves: ``C_gyro = sum_j a_j Sigma_w
+    a_j^T``, ``a_j = (c_j + c_{j+1}) / 2``. The global covariance of the estimate is then
+    ``H_red^-1 (H_red + C_gyro) H_red^-1`` (residuals in units of the magnetometer noise).
     """
     n_win = window_start.shape[0] - 1
     kmat = params[:9].reshape(3, 3)
@@ -126,6 +135,13 @@ def batch_normal_equations(gyr, mag, dt, weight, inv_sigma, window_start, params
     h_ww = np.zeros((n_win, 2, 2))
     g_w = np.zeros((n_win, 2))
     jg = np.zeros((3, N_GLOBAL))
+    with_gyro = gyro_var.max() > 0.0
+    c_gyro = np.zeros((N_GLOBAL, N_GLOBAL))
+    longest = np.max(window_start[1:] - window_start[:-1]) if with_gyro else 0
+    # per sample of the current window: the step into it, J^T dr/dm, and dm/dw of that step
+    steps = np.zeros((longest + 1, 3, 3))
+    jt_dm = np.zeros((longest + 1, N_GLOBAL + 2, 3))
+    dm_dw = np.zeros((longest + 1, 3, 3))
     for w in range(n_win):
         raw = centres[w] + bases[w] @ params[N_GLOBAL + 2 * w:N_GLOBAL + 2 * w + 2]
         norm = np.sqrt(raw @ raw)
@@ -134,11 +150,17 @@ def batch_normal_equations(gyr, mag, dt, weight, inv_sigma, window_start, params
         directions[w] = m
         dm_dbg = np.zeros((3, 3))
         for k in range(window_start[w], window_start[w + 1]):
+            i_win = k - window_start[w]
             if k > window_start[w]:
                 step = exp_so3(-dt[k] * (0.5 * (gyr[k - 1] + gyr[k]) - bg))
                 m = step @ m
                 dm_du = step @ dm_du
                 dm_dbg = step @ dm_dbg - dt[k] * _skew(m)
+                if with_gyro:
+                    steps[i_win] = step
+                    dm_dw[i_win] = -dt[k] * _skew(m)
+            if with_gyro:
+                jt_dm[i_win] = 0.0
             if weight[k] == 0.0:
                 continue
             rate, d_lag = _lag_rate(gyr, dt, k, bg, tau)
@@ -155,15 +177,45 @@ def batch_normal_equations(gyr, mag, dt, weight, inv_sigma, window_start, params
                 jg[i, 9 + i] = -scale[i]
             d_bg = kmat @ (lag @ dm_dbg + tau * _skew(seen))
             d_tau = kmat @ np.cross(d_lag, seen)
-            d_u = kmat @ lag @ dm_du
+            k_lag = kmat @ lag
+            d_u = k_lag @ dm_du
             jw = np.empty((3, 2))
+            dr_dm = np.empty((3, 3))
             for i in range(3):
                 jg[i, 12:15] = -scale[i] * d_bg[i]
                 jg[i, 15] = -scale[i] * d_tau[i]
                 jw[i] = -scale[i] * d_u[i]
+                dr_dm[i] = -scale[i] * k_lag[i]
             h_gg += jg.T @ jg
             g_g += jg.T @ r
             h_gw[w] += jg.T @ jw
             h_ww[w] += jw.T @ jw
             g_w[w] += jw.T @ r
-    return residuals, h_gg, g_g, h_gw, h_ww, g_w
+            if with_gyro:
+                jt_dm[i_win, :N_GLOBAL] = jg.T @ dr_dm
+                jt_dm[i_win, N_GLOBAL:] = jw.T @ dr_dm
+        if with_gyro:
+            c_gyro += _gyro_noise_term(steps, jt_dm, dm_dw, h_gw[w], h_ww[w], gyro_var,
+                                       window_start[w + 1] - window_start[w])
+    return residuals, h_gg, g_g, h_gw, h_ww, g_w, c_gyro
+
+
+@njit(cache=True)
+def _gyro_noise_term(steps, jt_dm, dm_dw, h_gw, h_ww, gyro_var, length):
+    """One window's share of ``C_gyro`` (see :func:`batch_normal_equations`)."""
+    coupling = h_gw @ np.linalg.inv(h_ww + 1e-9 * np.eye(2))
+    later = np.zeros((N_GLOBAL + 2, 3))  # sum over later samples of J^T dr/dm d m / d m_i
+    previous = np.zeros((N_GLOBAL, 3))  # reduced sensitivity to the next step's rate
+    term = np.zeros((N_GLOBAL, N_GLOBAL))
+    for i in range(length - 1, -1, -1):
+        if i + 1 < length:
+            later = later @ steps[i + 1]
+        later = later + jt_dm[i]
+        current = np.zeros((N_GLOBAL, 3))
+        if i > 0:
+            full = later @ dm_dw[i]
+            current = full[:N_GLOBAL] - coupling @ full[N_GLOBAL:]
+        a = 0.5 * (current + previous)
+        term += (a * gyro_var) @ a.T
+        previous = current
+    return term

@@ -18,14 +18,21 @@ CONTRACTS.md 1 through ``K = S A^T = T^-1`` (``M = K m + b``, ``|m| = 1``), the 
    field direction and the orientation then drop out, so no attitude has to be estimated, and
    the gyro's integrated noise stays small against the magnetometer noise (over ``window_s =
    2`` s a 0.01 rad/s gyro drifts ~0.1 deg; the magnetometer's 0.5 % noise is ~0.3 deg),
-   which is what makes the residuals nearly independent and the likelihood honest. The
+   which keeps the white-noise weighting near the likelihood's (see Uncertainty). The
    normal equations are solved with the windows eliminated by a Schur complement
    (16 global unknowns; memory and time linear in the recording length), with
    Levenberg-Marquardt damping.
 
-Uncertainty: ``s^2 (J^T J)^-1`` for the global parameters, ``s^2`` the residual variance per
-degree of freedom. ``S`` and ``A`` come from the polar decomposition ``K = S A^T`` (``S``
-symmetric positive definite, ``A`` a rotation), their 1-sigma by propagating the covariance.
+Uncertainty of the global parameters: ``s^2 H_red^-1 + H_red^-1 C_gyro H_red^-1``, with
+``H_red`` the Schur complement of ``J^T J`` (the window directions' uncertainty included),
+``s^2`` the residual variance per degree of freedom, and ``C_gyro`` the gyro noise's share:
+its random walk of the predicted direction is small per sample but common to all later
+samples of a window, so it does not average down like the magnetometer noise; leaving it out
+made the covariance ~1.5x optimistic at the default noise levels, and ~7x at 4x the gyro
+noise. The weights stay white (the estimate is unchanged); the covariance is the sandwich of
+that estimator under the correlated residuals. ``S`` and ``A`` come from the polar
+decomposition ``K = S A^T`` (``S`` symmetric positive definite, ``A`` a rotation), their
+1-sigma by propagating the covariance.
 
 Disturbances: samples whose calibrated field norm jumps away from the room's (the ellipsoid
 fit's view) are left out before both stages; the filter gates innovation outliers; the batch
@@ -91,11 +98,8 @@ def run_refined(recording: Recording, settings: RefinedSettings = RefinedSetting
     start = ellipsoid_calibration(mag)
     room = _room_field(start.apply(mag), settings)
     params, n_gated = _filter_stage(gyr, mag, dt, room, start, mag_noise, gyro_noise, settings)
-    params, cov, batch = _batch_stage(gyr, mag, dt, room, params, mag_noise,
+    params, cov, batch = _batch_stage(gyr, mag, dt, room, params, mag_noise, gyro_noise,
                                       settings, int(round(settings.window_s * recording.rate_hz)))
-    # The bias estimate also absorbs the mean of the gyro's white noise, which the window
-    # residuals do not see: add its variance.
-    cov[12:15, 12:15] += np.diag(gyro_noise ** 2 / batch["samples_used"])
     rejected = {"field_norm": int(np.sum(~room)), "residual_outliers": batch.pop("outliers"),
                 "filter_gated": int(n_gated)}
     return _result(params, cov, batch, rejected, mag_noise, gyro_noise, settings)
@@ -171,15 +175,15 @@ class _Problem:
         e2 = np.cross(self.centres, e1)
         self.bases = np.ascontiguousarray(np.stack([e1, e2], axis=2))
 
-    def evaluate(self, params, weight):
+    def evaluate(self, params, weight, gyro_var=np.zeros(3)):
         return kernel.batch_normal_equations(
             self.gyr, self.mag, self.dt, weight, self.inv_sigma, self.window_start, params,
-            self.centres, self.bases, self.directions)
+            self.centres, self.bases, self.directions, gyro_var)
 
 
 def _reduced_system(blocks, damping: float, prior: float = 1e-9):
     """Eliminate the window directions: the global step's system and the back-substitution."""
-    _, h_gg, g_g, h_gw, h_ww, g_w = blocks
+    _, h_gg, g_g, h_gw, h_ww, g_w, _ = blocks
     h_ww = h_ww + np.eye(2) * (prior + damping * np.trace(h_ww, axis1=1, axis2=2)[:, None, None] / 2)
     h_ww_inv = np.linalg.inv(h_ww)
     coupling = h_gw @ h_ww_inv  # (W, 16, 2)
@@ -219,7 +223,7 @@ def _gauss_newton(problem: _Problem, params, weight, settings):
     return params, blocks, iteration
 
 
-def _batch_stage(gyr, mag, dt, room, global0, mag_noise, settings, window: int):
+def _batch_stage(gyr, mag, dt, room, global0, mag_noise, gyro_noise, settings, window: int):
     problem = _Problem(gyr, mag, dt, mag_noise, window)
     problem.centre_windows(global0)
     params = np.concatenate([global0, np.zeros(2 * problem.n_windows)])
@@ -238,14 +242,22 @@ def _batch_stage(gyr, mag, dt, room, global0, mag_noise, settings, window: int):
         if np.array_equal(new_weight, weight):
             break
         weight = new_weight
-    h_red, _, _ = _reduced_system(blocks, 0.0)
-    d = 1.0 / np.sqrt(np.diag(h_red))
-    cov = variance * np.outer(d, d) * np.linalg.inv(h_red * np.outer(d, d))
+    cov = _covariance(problem.evaluate(params, weight, gyro_noise ** 2), variance)
     info = {"iterations": total_iterations, "windows": problem.n_windows,
             "residual_sigma_scale": float(np.sqrt(variance)),
             "outliers": int(np.sum(room & (weight == 0.0))),
             "samples_used": int(np.count_nonzero(weight))}
     return params[:kernel.N_GLOBAL], cov, info
+
+
+def _covariance(blocks, variance: float) -> np.ndarray:
+    """Covariance of the global parameters: the magnetometer noise through the Schur
+    complement, plus the gyro noise's random walk of the predicted directions (the
+    sandwich ``H_red^-1 C_gyro H_red^-1``; the residuals' weights ignore it)."""
+    h_red, _, _ = _reduced_system(blocks, 0.0)
+    d = 1.0 / np.sqrt(np.diag(h_red))
+    h_red_inv = np.outer(d, d) * np.linalg.inv(h_red * np.outer(d, d))
+    return variance * h_red_inv + h_red_inv @ blocks[6] @ h_red_inv
 
 
 def split_correction(kmat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
