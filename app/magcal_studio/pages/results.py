@@ -95,6 +95,8 @@ class ResultsPage(Page):
 
     def _export_bar(self) -> QHBoxLayout:
         self.method = QComboBox(toolTip="The method whose profile is saved")
+        # Filled after the first show: grow with the method names, not stay empty-sized.
+        self.method.setSizeAdjustPolicy(QComboBox.SizeAdjustPolicy.AdjustToContents)
         self.all_methods = QCheckBox("all methods")
         self.save_button = QPushButton("&Save profile to library")
         self.save_button.clicked.connect(lambda: self.save_profiles())
