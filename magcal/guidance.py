@@ -58,11 +58,11 @@ HOLD_STILL_S = 2.0
 
 
 def instructions(segment: str) -> str:
-    """The text the operator reads aloud before the calibration motion."""
+    """The text the operator reads aloud before the calibration motion: one line a phase."""
     x, y, z = MOTION_PHRASES[segment]
-    return (f"Keep the sensor strapped on. Move slowly and smoothly, back and forth, one motion "
-            f"at a time, about 10 seconds each: first {x}; then {y}; then {z}. Finish by "
-            "combining all three, as if drawing circles. Stay away from metal and electronics.")
+    return ("Keep the sensor strapped on, away from metal. Move slowly, back and forth, "
+            f"about 10 seconds each:\n1. {x.capitalize()}.\n2. {y.capitalize()}.\n"
+            f"3. {z.capitalize()}.\n4. All three together, as if drawing circles.")
 
 
 @dataclass

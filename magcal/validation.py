@@ -224,9 +224,10 @@ def validation_table(recording: Recording, calibrations: dict[str, Calibration] 
     report = ValidationReport(recording.name, len(recording), int(scored.sum()),
                               _reference_kind(recording), [], checks, notes, recording.time)
     if q_ref is None or not scored.any():
-        why = "no reference columns" if q_ref is None else "no moving samples with a reference"
-        notes.insert(0, f"{why}: Table 2 needs ref_q* or ref_roll/pitch/yaw_deg columns and "
-                        "motion; only the reference-free consistency numbers are given.")
+        why = ("has no reference orientation" if q_ref is None
+               else "has no moving samples with a reference orientation")
+        notes.insert(0, f"This recording {why}, so only the reference-free consistency "
+                        "numbers are shown (Table 2 needs ref_q* or ref_*_deg columns).")
         return report
     fusion = lambda cal: fuse_vqf(recording, cal, mag_rejection=mag_rejection,  # noqa: E731
                                   variant=variant)

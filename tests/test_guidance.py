@@ -27,7 +27,7 @@ def at(recording, seconds):
 def test_every_segment_has_instructions_naming_its_three_motions():
     for segment in SEGMENTS:
         text = instructions(segment)
-        assert all(phrase in text for phrase in MOTION_PHRASES[segment])
+        assert all(phrase.capitalize() in text for phrase in MOTION_PHRASES[segment])
 
 
 def test_still_start_is_not_calibratable_and_asks_for_the_first_motion(motion):

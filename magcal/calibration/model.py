@@ -8,6 +8,9 @@ import numpy as np
 
 from ..geometry import zyz_deg
 
+#: Methods that estimate the alignment A; the others fix it to the identity.
+ALIGNING_METHODS = frozenset({"kondo-2", "refined", "truth"})
+
 
 @dataclass
 class Calibration:
@@ -37,6 +40,10 @@ class Calibration:
     @property
     def sensitivity(self) -> np.ndarray:
         return np.diag(self.soft_iron).copy()
+
+    @property
+    def estimates_alignment(self) -> bool:
+        return self.method in ALIGNING_METHODS
 
     @property
     def alignment_zyz_deg(self) -> np.ndarray:

@@ -106,7 +106,7 @@ def describe(cal: Calibration) -> str:
     for name, values in (("sensitivity", cal.sensitivity), ("offset", cal.offset)):
         lines.append(f"  {name:<12}" + "".join(_pm(v, sigma.get(name), i)
                                               for i, v in enumerate(values)))
-    if cal.method != "kondo-1" and not np.allclose(cal.alignment, np.eye(3)):
+    if cal.estimates_alignment:
         lines.append("  zyz (deg)   " + "".join(_pm(v, sigma.get("alignment_zyz_deg"), i)
                                              for i, v in enumerate(cal.alignment_zyz_deg)))
     q = cal.quality
@@ -139,7 +139,7 @@ def table1(columns: dict[str, Calibration]) -> str:
         for cal in columns.values():
             value = getattr(cal, key)[i]
             sigma = cal.uncertainty.get(key)
-            if key == "alignment_zyz_deg" and cal.method in ("kondo-1", "nominal"):
+            if key == "alignment_zyz_deg" and not cal.estimates_alignment:
                 cells.append("-".rjust(width))
                 continue
             text = f"{value:.3f}" + (f" +-{sigma[i]:.3f}" if sigma else "")

@@ -154,8 +154,10 @@ class ResultsPage(Page):
                      for cal in result.calibrations.values()]
             cells = [(value, None if sigma is None else sigma[index]) for value, sigma in cells]
             decimals = _decimals([sigma for _, sigma in cells if sigma is not None])
-            for column, (value, sigma) in enumerate(cells, 1):
-                self._set(row, column, _cell(value, sigma, decimals))
+            for column, ((value, sigma), cal) in enumerate(
+                    zip(cells, result.calibrations.values()), 1):
+                fixed = key == "alignment_zyz_deg" and not cal.estimates_alignment
+                self._set(row, column, "-" if fixed else _cell(value, sigma, decimals))
 
     def _set(self, row: int, column: int, text: str) -> None:
         item = QTableWidgetItem(text)
