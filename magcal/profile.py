@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
-from datetime import datetime, timezone
 from functools import lru_cache
 from pathlib import Path
 
@@ -23,6 +21,7 @@ from .calibration.model import Calibration
 from .errors import InputError
 from .recording import write_atomic
 from .resources import resource_path
+from .serialise import jsonable, utc_now
 
 FORMAT = "magcal-profile"
 FORMAT_VERSION = 1
@@ -41,13 +40,13 @@ def build_profile(calibration: Calibration, *, sensor: dict | None = None,
     """The profile document for a calibration (session details optional)."""
     doc = {
         "format": FORMAT, "format_version": FORMAT_VERSION,
-        "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "created_utc": utc_now(),
         "software": f"magcal {__version__}",
         "method": calibration.method,
         "sensor": {k: v for k, v in (sensor or {}).items() if v},
         "calibration": calibration.calibration_dict(),
-        "uncertainty": _jsonable(calibration.uncertainty),
-        "quality": _jsonable(calibration.quality),
+        "uncertainty": jsonable(calibration.uncertainty),
+        "quality": jsonable(calibration.quality),
     }
     if subject and any(subject.values()):
         doc["subject"] = {k: v for k, v in subject.items() if v}
@@ -63,23 +62,6 @@ def sha256_of(path: Path) -> str:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             digest.update(chunk)
     return digest.hexdigest()
-
-
-def _jsonable(value):
-    """Plain JSON types; non-finite floats become null (JSON has no NaN)."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, (np.floating, float)):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
 
 
 def write_profile(doc: dict, path: str | Path) -> Path:

@@ -33,6 +33,7 @@ ACC_G = tuple(f"acc_{a}_g" for a in AXES)
 MAG = tuple(f"mag_{a}" for a in AXES)
 REF_EULER = ("ref_roll_deg", "ref_pitch_deg", "ref_yaw_deg")
 REF_QUAT = ("ref_qw", "ref_qx", "ref_qy", "ref_qz")
+SENSOR_COLUMNS = (TIME, *GYR, *ACC, *MAG)  # the required columns, in the contract's order
 
 #: Sampling is "irregular" when an interval deviates from the median by more than this
 #: fraction; a recording is refused when more than MAX_IRREGULAR_FRACTION of its intervals
@@ -108,7 +109,7 @@ class Recording:
     def save(self, path: str | Path) -> Path:
         """Write the recording atomically (a failed write leaves no partial file)."""
         path = Path(path)
-        columns = [TIME, *GYR, *ACC, *MAG]
+        columns = list(SENSOR_COLUMNS)
         blocks = [self.time[:, None], self.gyr, self.acc, self.mag]
         for names, values in ((REF_EULER, self.ref_euler_deg), (REF_QUAT, self.ref_quat)):
             if values is not None:
@@ -119,11 +120,15 @@ class Recording:
             blocks.append(np.asarray(values, dtype=float)[:, None])
         table = np.hstack(blocks)
         buffer = io.StringIO()
-        buffer.write("".join(f"# {k}: {v}\n" for k, v in self.meta.items()))
-        buffer.write(",".join(columns) + "\n")
+        buffer.write(csv_header(self.meta, columns))
         np.savetxt(buffer, table, delimiter=",", fmt="%.10g")
         write_atomic(path, buffer.getvalue())
         return path
+
+
+def csv_header(meta: dict, columns) -> str:
+    """The ``# key: value`` metadata lines, then the column header row."""
+    return "".join(f"# {k}: {v}\n" for k, v in meta.items()) + ",".join(columns) + "\n"
 
 
 def write_atomic(path: Path, text: str) -> None:

@@ -30,6 +30,7 @@ from .geometry import angle_between_deg, euler_deg, rotation_from_wxyz, wxyz
 from .posture import PostureEstimate, fuse_vqf, integrate_gyro, reference_quaternions
 from .recording import Recording
 from .sensors import G0
+from .serialise import jsonable
 from .simulate import SimulationConfig, simulate
 
 #: Moving: the gyro rate averaged over SMOOTHING_S exceeds MOVING_RAD_S; the scored span runs
@@ -97,7 +98,7 @@ class ValidationReport:
         return next(r for r in self.rows if r.name == name)
 
     def to_dict(self) -> dict:
-        return _finite_or_none({
+        return jsonable({
             "format": "magcal-validation", "recording": self.recording, "samples": self.samples,
             "moving_samples": self.moving_samples, "reference": self.reference,
             "heading_offset_removed": bool(self.rows),
@@ -128,17 +129,6 @@ class ValidationReport:
 def _deg(value: float, width: int) -> str:
     """An angle for the text table; "n/a" when undefined (no still samples)."""
     return f"{value:.2f} deg".rjust(width) if np.isfinite(value) else "n/a".rjust(width)
-
-
-def _finite_or_none(value):
-    """JSON has no NaN: non-finite numbers become null."""
-    if isinstance(value, dict):
-        return {k: _finite_or_none(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_finite_or_none(v) for v in value]
-    if isinstance(value, (float, np.floating)):
-        return float(value) if np.isfinite(value) else None
-    return value
 
 
 def smoothed_rate(recording: Recording) -> np.ndarray:

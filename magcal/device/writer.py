@@ -15,21 +15,17 @@ import io
 import json
 import os
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
 
 from .. import __version__
 from ..errors import InputError
-from ..recording import ACC, GYR, MAG, TIME, write_atomic
+from ..recording import SENSOR_COLUMNS, csv_header, write_atomic
+from ..serialise import utc_now
 
 FLUSH_INTERVAL_S = 0.5
 _FORMAT = ["%.6f"] + ["%.10g"] * 9  # time to the microsecond, sensors at full precision
-
-
-def utc_now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
 def meta_path_for(path: str | Path) -> Path:
@@ -63,9 +59,8 @@ class RecordingWriter:
         except OSError as exc:
             raise InputError(f"cannot write {self.path} ({exc.strerror or exc}): "
                              "choose a writable output path") from None
-        header = "".join(f"# {k}: {v}\n" for k, v in self.meta.items())
-        header += f"# errors: see {self.meta_path.name}\n"
-        header += ",".join([TIME, *GYR, *ACC, *MAG]) + "\n"
+        header = csv_header({**self.meta, "errors": f"see {self.meta_path.name}"},
+                            SENSOR_COLUMNS)
         self._file.write(header.encode())
         self._write_side_file({})
 
