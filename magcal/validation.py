@@ -194,6 +194,24 @@ def consistency(name: str, field: np.ndarray, recording: Recording,
                           float(np.std(dip)) if still.any() else nan, int(still.sum()))
 
 
+GYRO_ONLY, RAW_FUSION = "gyro integration only", "fusion, no calibration"
+
+
+def fusion_name(calibration_name: str) -> str:
+    return f"fusion + {calibration_name}"
+
+
+def posture_estimates(recording: Recording, calibrations: dict[str, Calibration], *,
+                      mag_rejection: bool = False, variant: str = "offline"
+                      ) -> dict[str, PostureEstimate]:
+    """Table 2's rows before scoring: gyro only, raw fusion, fusion with each calibration."""
+    fusion = lambda cal: fuse_vqf(recording, cal, mag_rejection=mag_rejection,  # noqa: E731
+                                  variant=variant)
+    estimates = {GYRO_ONLY: integrate_gyro(recording), RAW_FUSION: fusion(None)}
+    estimates.update({fusion_name(name): fusion(cal) for name, cal in calibrations.items()})
+    return estimates
+
+
 def validation_table(recording: Recording, calibrations: dict[str, Calibration] | None = None,
                      *, mag_rejection: bool = False, variant: str = "offline") -> ValidationReport:
     """The paper's Table 2 for ``recording``: gyro only, fusion without calibration, fusion
@@ -219,11 +237,8 @@ def validation_table(recording: Recording, calibrations: dict[str, Calibration] 
         notes.insert(0, f"This recording {why}, so only the reference-free consistency "
                         "numbers are shown (Table 2 needs ref_q* or ref_*_deg columns).")
         return report
-    fusion = lambda cal: fuse_vqf(recording, cal, mag_rejection=mag_rejection,  # noqa: E731
+    estimates = posture_estimates(recording, calibrations, mag_rejection=mag_rejection,
                                   variant=variant)
-    estimates = {"gyro integration only": integrate_gyro(recording),
-                 "fusion, no calibration": fusion(None)}
-    estimates.update({f"fusion + {name}": fusion(cal) for name, cal in calibrations.items()})
     report.rows = [score(name, est, q_ref, scored) for name, est in estimates.items()]
     report.reference_euler_deg = _euler_or_nan(q_ref)
     notes[:0] = [METRICS_NOTE.format(moving=int(scored.sum())), "Settings:"]

@@ -12,14 +12,14 @@ from magcal.calibration import METHOD_NAMES, METHODS, Calibration, calibrate
 from magcal.errors import CalibrationRefused
 from magcal.geometry import rotation_from_wxyz
 from magcal.guidance import Guidance, assess
-from magcal.posture import fuse_vqf, integrate_gyro, reference_quaternions
+from magcal.posture import fuse_vqf, reference_quaternions
 from magcal.recording import Recording, load_recording
 from magcal.sensors import SensorDescription
 from magcal.simulate import SimulationConfig, simulate
-from magcal.validation import ValidationReport, validation_table
+from magcal.validation import (ValidationReport, fusion_name, posture_estimates,
+                               validation_table)
 
 REPLAY_HZ = 30.0  # orientation frames kept for the 3D replay
-GYRO_ONLY, RAW_FUSION = "gyro integration only", "fusion, no calibration"
 
 
 def method_label(method: str) -> str:
@@ -98,16 +98,15 @@ def add_posture(result: SessionResult, cancelled) -> None:
         result.posture_euler.update({row.name: row.euler_deg for row in result.report.rows})
         estimates = None
     else:
-        estimates = {GYRO_ONLY: integrate_gyro(recording), RAW_FUSION: fuse_vqf(recording)}
-        estimates.update({f"fusion + {name}": fuse_vqf(recording, cal)
-                          for name, cal in named.items()})
+        # no reference to score against: the posture filter's own default, rejection on
+        estimates = posture_estimates(recording, named, mag_rejection=True)
         result.posture_euler = {name: est.euler_deg for name, est in estimates.items()}
     best = next(m for m in ("2", *METHODS) if m in result.calibrations)
     reference = reference_quaternions(recording)
     if reference is not None and np.isfinite(reference[:, 0]).all():
         quat = reference
     elif estimates:
-        quat = estimates[f"fusion + {method_label(best)}"].quat
+        quat = estimates[fusion_name(method_label(best))].quat
     else:
         quat = fuse_vqf(recording, result.calibrations[best]).quat
     step = max(1, int(round(recording.rate_hz / REPLAY_HZ)))
