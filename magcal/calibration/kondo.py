@@ -15,12 +15,12 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from .gating import chi2_quantile
 
 from ..errors import CalibrationRefused
 from ..geometry import zyz_deg
 from ..recording import Recording
 from . import _ekf_kernel as kernel
+from .gating import chi2_quantile
 from .model import Calibration
 
 DIVERGENCE = {

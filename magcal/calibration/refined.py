@@ -49,12 +49,12 @@ import numpy as np
 from scipy.linalg import polar
 from scipy.ndimage import binary_dilation
 from scipy.spatial.transform import Rotation
-from .gating import chi2_quantile
 
 from ..errors import CalibrationRefused
 from ..recording import Recording
 from . import _refined_kernel as kernel
 from .ellipsoid import ellipsoid_calibration
+from .gating import chi2_quantile
 from .kondo import estimate_mag_noise
 from .model import Calibration
 
