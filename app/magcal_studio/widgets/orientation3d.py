@@ -1,70 +1,225 @@
 """The segment's orientation in 3D: OpenGL (pyqtgraph.opengl) when the platform has it, a
-QPainter-drawn box otherwise (the offscreen platform has no OpenGL).
+QPainter-drawn scene otherwise (the offscreen platform has no OpenGL).
 
-Both take rotation matrices body -> world (ENU, z up), computed by the caller from magcal's
-posture estimates; the box is the segment, long along body z, the unit's face along body x.
+Both views draw the same scene: a shaded body segment (long along body z) with the sensor
+unit on its +x face and the sensor axes (x red, y green, z blue), a ground grid and the world
+frame (ENU: east, north, up; north marked). They take rotation matrices body -> world,
+computed by the caller from magcal's posture estimates. ``set_bodies`` draws several
+orientations overlaid: the first shaded, the others as outlines in their series colour.
+
+``make_orientation_view(force_fallback=True)`` or the environment variable
+``MAGCAL_STUDIO_NO_GL=1`` choose the painted view even where OpenGL works.
 """
 
 from __future__ import annotations
 
+import os
+from dataclasses import dataclass
+
 import numpy as np
-from PySide6.QtCore import QPointF
+from PySide6.QtCore import QPointF, QRectF, Qt
 from PySide6.QtGui import QColor, QGuiApplication, QPainter, QPalette, QPen, QPolygonF
 from PySide6.QtWidgets import QWidget
 
 from .theme import AXIS_PENS, palette_colour
 
-HALF_SIZE = np.array([0.25, 0.35, 1.0])  # box half-extents along body x, y, z
+NO_GL_ENV = "MAGCAL_STUDIO_NO_GL"
+HALF_SIZE = np.array([0.25, 0.35, 1.0])        # segment half-extents along body x, y, z
+UNIT_CENTRE = np.array([0.33, 0.0, 0.35])      # the sensor unit, on the segment's +x face
+UNIT_HALF = np.array([0.08, 0.22, 0.28])
+AXIS_LENGTH = 0.75                             # sensor axes, from the unit's centre
+GROUND_Z, GRID_HALF, GRID_STEP = -1.4, 2.0, 0.5
+SEGMENT_COLOUR = QColor(150, 160, 172)         # a mid grey: shaded faces read on dark and light
+UNIT_COLOUR = QColor(70, 78, 90)
+WORLD_LABELS = ("E", "N", "up")
+AXES_NOTE = "sensor axes: x red, y green, z blue; world: east, north, up"
 _CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
 _FACES = [(0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)]
-_FACE_AXIS = [0, 0, 1, 1, 2, 2]  # the body axis each face is normal to
+_FACE_NORMALS = np.array([[-1, 0, 0], [1, 0, 0], [0, -1, 0], [0, 1, 0], [0, 0, -1], [0, 0, 1]])
+_EDGES = [(a, b) for a in range(8) for b in range(a + 1, 8)
+          if np.sum(_CORNERS[a] != _CORNERS[b]) == 1]
 _NO_GL_PLATFORMS = {"offscreen", "minimal"}
+CAMERA_AZIMUTH_DEG, CAMERA_ELEVATION_DEG = -60.0, 22.0
+
+
+@dataclass
+class Body:
+    """One orientation to draw: ``colour`` is the outline of an overlaid body."""
+
+    name: str
+    rotation: np.ndarray
+    colour: str = ""
+
+
+def box_corners(rotation: np.ndarray, centre: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """The 8 corners (world frame) of a body-frame box."""
+    return (centre + _CORNERS * half) @ np.asarray(rotation).T
+
+
+def grid_lines() -> list[tuple[np.ndarray, np.ndarray]]:
+    ticks = np.arange(-GRID_HALF, GRID_HALF + 1e-9, GRID_STEP)
+    lines = [(np.array([t, -GRID_HALF, GROUND_Z]), np.array([t, GRID_HALF, GROUND_Z]))
+             for t in ticks]
+    return lines + [(np.array([-GRID_HALF, t, GROUND_Z]), np.array([GRID_HALF, t, GROUND_Z]))
+                    for t in ticks]
+
+
+def world_origin() -> np.ndarray:
+    """The world triad sits on the ground, in the grid's south-west corner."""
+    return np.array([-GRID_HALF, -GRID_HALF, GROUND_Z])
+
+
+def sensor_axes(rotation: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(start, end) of the sensor's x, y, z axes in the world frame."""
+    rotation = np.asarray(rotation)
+    start = rotation @ UNIT_CENTRE
+    return [(start, start + AXIS_LENGTH * rotation[:, axis]) for axis in range(3)]
+
+
+def shade(normal_world: np.ndarray) -> float:
+    """Brightness 0.45..1 of a face: lit from above and from the camera's side."""
+    return 0.45 + 0.55 * max(0.0, float(np.dot(normal_world, LIGHT)))
+
+
+def camera_matrix(azimuth_deg: float = CAMERA_AZIMUTH_DEG,
+                  elevation_deg: float = CAMERA_ELEVATION_DEG) -> np.ndarray:
+    """World -> camera (x right, y up, z towards the viewer), orthographic."""
+    yaw, elev = np.radians(azimuth_deg), np.radians(elevation_deg)
+    rz = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+    rx = np.array([[1, 0, 0], [0, np.cos(elev), -np.sin(elev)],
+                   [0, np.sin(elev), np.cos(elev)]])
+    return rx @ np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]]) @ rz
+
+
+#: The camera's direction from the scene, as pyqtgraph's GL camera takes it.
+_TOWARDS_CAMERA = camera_matrix().T @ np.array([0.0, 0.0, 1.0])
+CAMERA_VIEW_AZIMUTH_DEG = float(np.degrees(np.arctan2(_TOWARDS_CAMERA[1], _TOWARDS_CAMERA[0])))
+LIGHT = camera_matrix().T @ np.array([0.0, 0.0, 1.0]) + np.array([0.0, 0.0, 1.0])
+LIGHT /= np.linalg.norm(LIGHT)
 
 
 class BoxView(QWidget):
-    """A shaded box under a fixed oblique camera, painted with QPainter."""
+    """The scene under a fixed oblique camera, painted with QPainter."""
 
     def __init__(self, parent=None):
         super().__init__(parent)
-        self.rotation = np.eye(3)
+        self.bodies: list[Body] = [Body("", np.eye(3))]
+        self.caption = ""
         self.setMinimumSize(240, 240)
-        yaw, elev = np.radians(-60), np.radians(20)  # camera: world -> (right, up, out)
-        rz = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
-        rx = np.array([[1, 0, 0], [0, np.cos(elev), -np.sin(elev)],
-                       [0, np.sin(elev), np.cos(elev)]])
-        self._camera = rx @ np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]]) @ rz
+        self._camera = camera_matrix()
 
     def set_rotation(self, rotation: np.ndarray) -> None:
-        self.rotation = np.asarray(rotation)
+        self.set_bodies([Body("", np.asarray(rotation))])
+
+    def set_bodies(self, bodies: list[Body]) -> None:
+        self.bodies = list(bodies)
         self.update()
+
+    def set_caption(self, text: str) -> None:
+        self.caption = text
+        self.update()
+
+    # -- painting -----------------------------------------------------------------------------
+    def _screen(self, point: np.ndarray) -> QPointF:
+        p = self._camera @ point
+        return self._centre + QPointF(p[0] * self._scale, -p[1] * self._scale)
 
     def paintEvent(self, event) -> None:
         painter = QPainter(self)
         painter.setRenderHint(QPainter.RenderHint.Antialiasing)
-        scale = min(self.width(), self.height()) / 2.8
-        centre = QPointF(self.width() / 2, self.height() / 2)
-        view = self._camera @ self.rotation           # body -> camera (x right, y up, z out)
-        points = (_CORNERS * HALF_SIZE) @ view.T
-        to_screen = lambda p: centre + QPointF(p[0] * scale, -p[1] * scale)  # noqa: E731
-        normals = view.T  # rows: body axes in camera frame
-        order = sorted(range(6), key=lambda f: points[list(_FACES[f]), 2].mean())
-        outline = palette_colour(QPalette.ColorRole.Text)
-        for f in order:
-            axis, sign = _FACE_AXIS[f], (-1 if f % 2 == 0 else 1)
-            facing = sign * normals[axis][2]
-            if facing <= 0:
-                continue
-            colour = QColor(AXIS_PENS[axis])
-            colour.setAlphaF(0.35 + 0.6 * facing)
-            painter.setBrush(colour)
-            painter.setPen(QPen(outline, 1))
-            painter.drawPolygon(QPolygonF([to_screen(points[i]) for i in _FACES[f]]))
-        painter.setPen(outline)
-        painter.drawText(8, 16, "x red, y green, z blue (segment axis)")
+        painter.fillRect(self.rect(), palette_colour(QPalette.ColorRole.Base))
+        self._scale = min(self.width(), self.height()) / 5.6
+        self._centre = QPointF(self.width() / 2, self.height() * 0.46)
+        self._paint_ground(painter)
+        if self.bodies:
+            self._paint_solid(painter, self.bodies[0].rotation)
+        for body in self.bodies[1:]:
+            self._paint_outline(painter, body)
+        if self.bodies:
+            self._paint_axes(painter, self.bodies[0].rotation)
+        self._paint_legend(painter)
         painter.end()
+
+    def _line(self, painter, a, b) -> None:
+        painter.drawLine(self._screen(a), self._screen(b))
+
+    def _paint_ground(self, painter: QPainter) -> None:
+        grid = palette_colour(QPalette.ColorRole.Text)
+        grid.setAlpha(60)
+        painter.setPen(QPen(grid, 1))
+        for a, b in grid_lines():
+            self._line(painter, a, b)
+        origin = world_origin()
+        for axis, label in enumerate(WORLD_LABELS):
+            end = origin + 0.8 * np.eye(3)[axis]
+            painter.setPen(QPen(QColor(AXIS_PENS[axis]), 2))
+            self._line(painter, origin, end)
+            painter.drawText(self._screen(end + 0.12 * np.eye(3)[axis]) + QPointF(-4, 4), label)
+        north = np.array([0.0, GRID_HALF, GROUND_Z])
+        painter.setPen(QPen(QColor(AXIS_PENS[1]), 3))
+        self._line(painter, np.array([0.0, GRID_HALF - 0.8, GROUND_Z]), north)
+        bold = painter.font()
+        bold.setBold(True)
+        painter.setFont(bold)
+        painter.drawText(self._screen(north + [0, 0.3, 0]) + QPointF(-5, 5), "N")
+        bold.setBold(False)
+        painter.setFont(bold)
+
+    def _paint_solid(self, painter: QPainter, rotation: np.ndarray) -> None:
+        faces = []
+        for centre, half, colour in ((np.zeros(3), HALF_SIZE, SEGMENT_COLOUR),
+                                     (UNIT_CENTRE, UNIT_HALF, UNIT_COLOUR)):
+            corners = box_corners(rotation, centre, half)
+            camera = corners @ self._camera.T
+            for face, normal in zip(_FACES, _FACE_NORMALS):
+                world = np.asarray(rotation) @ normal
+                if (self._camera @ world)[2] > 0:  # faces the camera
+                    faces.append((camera[list(face), 2].mean(), corners[list(face)], colour,
+                                  shade(world)))
+        outline = palette_colour(QPalette.ColorRole.Text)
+        outline.setAlpha(140)
+        painter.setPen(QPen(outline, 1))
+        for _, corners, colour, brightness in sorted(faces, key=lambda f: f[0]):
+            painter.setBrush(colour.darker(int(100 / brightness)))
+            painter.drawPolygon(QPolygonF([self._screen(c) for c in corners]))
+
+    def _paint_outline(self, painter: QPainter, body: Body) -> None:
+        corners = box_corners(body.rotation, np.zeros(3), HALF_SIZE)
+        painter.setPen(QPen(QColor(body.colour or AXIS_PENS[2]), 2, Qt.PenStyle.DashLine))
+        for a, b in _EDGES:
+            self._line(painter, corners[a], corners[b])
+
+    def _paint_axes(self, painter: QPainter, rotation: np.ndarray) -> None:
+        for axis, (a, b) in enumerate(sensor_axes(rotation)):
+            painter.setPen(QPen(QColor(AXIS_PENS[axis]), 3, Qt.PenStyle.SolidLine,
+                                Qt.PenCapStyle.RoundCap))
+            self._line(painter, a, b)
+            painter.drawText(self._screen(b) + QPointF(3, -3), "xyz"[axis])
+
+    def _paint_legend(self, painter: QPainter) -> None:
+        text = palette_colour(QPalette.ColorRole.Text)
+        for row, (line, colour) in enumerate(legend_lines(self.caption, self.bodies)):
+            painter.setPen(QColor(colour) if colour else text)
+            height = painter.fontMetrics().height()
+            painter.drawText(QRectF(8, 4 + row * height, self.width() - 16, height),
+                             Qt.AlignmentFlag.AlignLeft, line)
+        painter.setPen(text)
+        height = painter.fontMetrics().height()
+        painter.drawText(QRectF(8, self.height() - height - 4, self.width() - 16, height),
+                         Qt.AlignmentFlag.AlignLeft, AXES_NOTE)
+
+
+def legend_lines(caption: str, bodies: list[Body]) -> list[tuple[str, str]]:
+    """(text, colour) rows: the caption, the shaded body, the outlined ones."""
+    lines = [(caption, "")] if caption else []
+    lines += [(f"shaded: {b.name}", "") for b in bodies[:1] if b.name]
+    lines += [(f"outline: {b.name}", b.colour) for b in bodies[1:] if b.name]
+    return lines
 
 
 def gl_available() -> bool:
+    if os.environ.get(NO_GL_ENV, "") not in ("", "0"):
+        return False
     if QGuiApplication.platformName() in _NO_GL_PLATFORMS:
         return False
     try:
@@ -74,9 +229,9 @@ def gl_available() -> bool:
     return True
 
 
-def make_orientation_view(parent=None) -> QWidget:
-    """The OpenGL view when it works here, the QPainter box otherwise."""
-    if gl_available():
+def make_orientation_view(parent=None, *, force_fallback: bool = False) -> QWidget:
+    """The OpenGL view when it works here (and is not refused), the painted scene otherwise."""
+    if not force_fallback and gl_available():
         from .orientation_gl import GLBoxView
         return GLBoxView(parent)
     return BoxView(parent)
