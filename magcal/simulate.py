@@ -54,6 +54,9 @@ class SimulationConfig:
     still_s: float = 3.0  # still period at the start (the "hold still" step)
     lever_arm_m: tuple[float, float, float] = (0.0, 0.0, -0.25)  # joint -> unit, body frame
     heading_deg: float = 30.0
+    #: Scales every phase's rotation amplitudes (1.0: the paper-like motion; "other worlds":
+    #: a gentler or brisker operator).
+    motion_amplitude_scale: float = 1.0
     dip_deg: float = 50.0  # magnetic inclination (Akita: ~50 deg)
     # Magnetometer (counts), resembling the paper's Table 1.
     mag_sensitivity: tuple[float, float, float] = (236.0, 212.0, 258.0)
@@ -147,7 +150,7 @@ class Simulator:
         t0, out = cfg.still_s, []
         for weight, amp, freq in phases:
             length = moving * weight / total
-            out.append((t0, length, np.radians(amp), np.asarray(freq)))
+            out.append((t0, length, np.radians(amp) * cfg.motion_amplitude_scale, np.asarray(freq)))
             t0 += length
         return out
 

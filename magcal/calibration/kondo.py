@@ -20,6 +20,7 @@ from ..errors import CalibrationRefused
 from ..geometry import zyz_deg
 from ..recording import Recording
 from . import _ekf_kernel as kernel
+from .excitation import MAX_ALIGNMENT_SIGMA_DEG, MAX_RELATIVE_SIGMA
 from .gating import chi2_quantile
 from .model import Calibration
 
@@ -32,6 +33,9 @@ DIVERGENCE = {
     kernel.NONPHYSICAL_GAIN: ("nonphysical-sensitivity", "a sensitivity became zero or negative"),
 }
 HISTORY_POINTS = 400  # per pass: enough for the GUI's convergence plot
+#: Parameter names in messages: sensitivity, offset, alignment rotation vector (deg).
+PARAMETER_NAMES = ("Gx", "Gy", "Gz", "Bx", "By", "Bz", "alignment x", "alignment y",
+                   "alignment z")
 
 
 @dataclass(frozen=True)
@@ -55,15 +59,22 @@ class KondoSettings:
     #: under-rotates by ~(w Ts)^3 / 3 per sample: at the 400 deg/s of a brisk segment motion
     #: that doubles the innovation statistics and the parameter error.
     exact_propagation: bool = True
+    #: Apply the mean of an interval's two gyro samples (False: the paper's end sample, which
+    #: lags the gyro by half a sample; see :func:`_interval_rates`).
+    midpoint_rate: bool = True
     max_passes: int = 8
     min_passes: int = 2
-    #: Stop when, between two passes, no parameter moved more than ``converged_sigma`` of its
-    #: 1-sigma, or more than ``converged_relative`` of the field (sensitivity and offset,
-    #: relative to the mean sensitivity; alignment in rad). The second criterion ends long
-    #: recordings whose model errors (soft iron, lag) keep the estimates wandering by a few
-    #: tiny sigmas from pass to pass.
-    converged_sigma: float = 0.5
+    #: Stop when, between two passes, every parameter moved by no more than
+    #: ``converged_sigma`` of its own 1-sigma (a change within the estimate's uncertainty), or
+    #: all by less than ``converged_relative`` of the field (sensitivity and offset relative to
+    #: the mean sensitivity; alignment in rad). The second criterion ends long recordings whose
+    #: model errors (soft iron, lag) keep the estimates wandering by a few tiny sigmas.
+    converged_sigma: float = 1.0
     converged_relative: float = 5e-4
+    #: When ``max_passes`` run out unsettled, the last ``settle_window`` passes show how far
+    #: the estimates still wander: within the limits of a determined estimate that wander is
+    #: added to their uncertainty; beyond them the calibration is refused (naming the worst).
+    settle_window: int = 3
     pass_inflation: float = 100.0  # covariance inflation of the parameters between passes
     #: From pass 2 on, samples whose innovation exceeds this chi-square (4 dof) quantile are
     #: down-weighted (their noise inflated by NIS / gate) and counted as ``gated``.
@@ -89,7 +100,7 @@ def run_kondo(recording: Recording, method: int, sensitivity0: np.ndarray,
               ) -> Calibration:
     """Estimate with method 1 or 2 from initial sensitivity and offset."""
     n_align = 3 if method == 2 else 0
-    gyr, mag = np.ascontiguousarray(recording.gyr), np.ascontiguousarray(recording.mag)
+    gyr, mag = _interval_rates(recording.gyr, settings), np.ascontiguousarray(recording.mag)
     dt = np.concatenate([[0.0], np.diff(recording.time)])
     stride = max(1, len(recording) // HISTORY_POINTS)
     noise_floor = estimate_mag_noise(mag)
@@ -101,21 +112,24 @@ def run_kondo(recording: Recording, method: int, sensitivity0: np.ndarray,
     annealing = settings.far_start_annealing if far_start else (1.0,)
     gain_floor = 0.05 * np.asarray(sensitivity0, dtype=float)
     gate, passes, history = np.inf, [], []
+    snapshots = [_snapshot(params, alignment, np.diag(p_params), n_align)]  # pass 0: the start
     for n_pass, inflation in enumerate(_pass_schedule(annealing, settings.max_passes), 1):
         x0, p0 = _start(mag[0], params, p_params, n_align, wide=far_start and n_pass == 1)
         out = kernel.ekf_pass(gyr, mag, dt, x0, p0, alignment, settings.gyro_noise ** 2,
                               (inflation * mag_noise) ** 2, settings.norm_noise ** 2, gate,
                               settings.exact_propagation, stride,
                               gain_floor if inflation > 1.0 else np.zeros(3))
-        x, p, new_alignment, hist, sigma_hist, nis_sum, n_gated, residual_sq, status, at = out
+        x, p, alignment, hist, sigma_hist, nis_sum, n_gated, residual_sq, status, at = out
         if status != kernel.OK:
             raise _divergence(method, n_pass, recording.time[at], status, init)
-        moved, settled = _movement(params, alignment, x, new_alignment, p, n_align, settings)
-        params, alignment = x[3:9].copy(), new_alignment
+        params = x[3:9].copy()
+        snapshots.append(_snapshot(params, alignment, np.diag(p)[3:], n_align))
+        moved, settled = _movement(snapshots[-2], snapshots[-1], x[3:6], settings)
         history.append({"hist": hist, "sigma": sigma_hist})
         passes.append({"pass": n_pass, "nis_mean": nis_sum / len(mag), "gated": int(n_gated),
                        "innovation_rms": np.sqrt(residual_sq / len(mag)).tolist(),
-                       "mag_noise": mag_noise.tolist(), "max_change_sigma": moved})
+                       "mag_noise": mag_noise.tolist(), "max_change_sigma": moved,
+                       "noise_inflation": inflation})
         p_params = p[3:, 3:] * settings.pass_inflation
         if not settings.mag_noise:  # covariance matching for the next pass
             mag_noise = np.maximum(noise_floor, passes[-1]["innovation_rms"])
@@ -124,13 +138,25 @@ def run_kondo(recording: Recording, method: int, sensitivity0: np.ndarray,
             if n_pass - len(annealing) + 1 >= settings.min_passes and settled:
                 break
     else:
-        raise CalibrationRefused(
-            f"method {method} did not converge in {n_pass} passes from the "
-            f"{init} initial values (parameters still moving by {moved:.1f} sigma): "
-            "use --init auto, or record a longer motion about all three axes",
-            cause="no-convergence")
-    return _result(recording, method, x, p, alignment, history, passes, settings, init,
-                   sensitivity0, offset0)
+        p = _unsettled_covariance(recording, method, init, snapshots, p, n_align, settings)
+    result = _result(recording, method, x, p, alignment, history, passes, settings, init,
+                     sensitivity0, offset0)
+    result.diagnostics["converged"] = bool(settled)
+    return result
+
+
+def _interval_rates(gyr: np.ndarray, settings: KondoSettings) -> np.ndarray:
+    """The rate applied over each sample interval ``(t[k-1], t[k]]``.
+
+    The paper's eq. 8 applies ``w(t)``, the sample at the interval's end: for a gyro that
+    samples the rate (rather than averaging it over the interval) that lags the gyro by half
+    a sample, a time offset this method cannot model, and it dominated method 2's error
+    (at 100 Hz: 0.07 deg median direction error with it, 0.01 without; at 50 Hz 0.11 vs
+    0.03). The mean of the interval's two ends is second-order accurate."""
+    rates = np.array(gyr, dtype=float)
+    if settings.midpoint_rate:
+        rates[1:] = 0.5 * (rates[1:] + rates[:-1])
+    return np.ascontiguousarray(rates)
 
 
 def _pass_schedule(annealing: tuple[float, ...], max_passes: int):
@@ -156,14 +182,83 @@ def _start(first_reading, params, p_params, n_align, wide: bool):
     return x0, p0
 
 
-def _movement(params, alignment, x, new_alignment, p, n_align, settings):
-    """How far the parameters moved in this pass: in sigma, and whether that is settled."""
-    rotation = (kernel.log_so3(new_alignment) - kernel.log_so3(alignment))[:n_align]
-    change = np.abs(np.concatenate([x[3:9] - params, rotation]))
-    moved = float(np.max(change / np.sqrt(np.diag(p)[3:])))
-    relative = np.concatenate([change[:6] / np.mean(x[3:6]), change[6:]])
-    return moved, (moved < settings.converged_sigma
-                   or relative.max() < settings.converged_relative)
+def _snapshot(params, alignment, variances, n_align) -> tuple[np.ndarray, np.ndarray]:
+    """One pass's estimates and 1-sigma in reporting units: ``G, B`` (raw units) and, for
+    method 2, the alignment's rotation vector (deg)."""
+    values = np.concatenate([params, np.degrees(kernel.log_so3(alignment))[:n_align]])
+    sigma = np.sqrt(np.asarray(variances, dtype=float)[:6 + n_align])
+    sigma[6:] = np.degrees(sigma[6:])
+    return values, sigma
+
+
+def _relative(change: np.ndarray, sensitivity: np.ndarray) -> np.ndarray:
+    """Changes as fractions of the field (G and B over the mean sensitivity; alignment in
+    rad), i.e. about the field-direction change (rad) each one causes."""
+    scale = np.full(len(change), float(np.mean(sensitivity)))
+    scale[6:] = 180.0 / np.pi
+    return change / scale
+
+
+def _movement(before, after, sensitivity, settings) -> tuple[float, bool]:
+    """How far the parameters moved in a pass (in sigma), and whether that is settled: every
+    change within ``converged_sigma`` of its own 1-sigma, or all below ``converged_relative``
+    of the field."""
+    change = np.abs(after[0] - before[0])
+    in_sigma = change / after[1]
+    return float(np.max(in_sigma)), bool(
+        np.all(in_sigma <= settings.converged_sigma)
+        or _relative(change, sensitivity).max() < settings.converged_relative)
+
+
+def _unsettled_covariance(recording, method, init, snapshots, p, n_align, settings):
+    """The pass budget ran out before the estimates settled. Their wandering over the last
+    passes is part of their uncertainty: add it to the covariance when it stays within the
+    limits a determined estimate must meet (:mod:`.excitation`), refuse otherwise."""
+    values = np.array([v for v, _ in snapshots[-settings.settle_window:]])
+    wander = _wander(values)
+    limits = np.full(len(wander), MAX_RELATIVE_SIGMA)
+    limits[6:] = np.radians(MAX_ALIGNMENT_SIGMA_DEG)
+    excess = _relative(wander, snapshots[-1][0][:3]) / limits
+    if np.all(excess <= 1.0):
+        p = p.copy()
+        added = wander ** 2
+        added[6:] = np.radians(wander[6:]) ** 2
+        p[3:9 + n_align, 3:9 + n_align] += np.diag(added)
+        return p
+    raise _no_convergence(recording, method, init, snapshots, int(np.argmax(excess)),
+                          wander, settings)
+
+
+def _wander(values: np.ndarray) -> np.ndarray:
+    """How far each parameter may still be from where the passes head: the spread of the
+    last passes, or the remaining travel of a geometric approach (ratio of the last two
+    changes, at most 0.9) when larger."""
+    spread = values.max(axis=0) - values.min(axis=0)
+    if len(values) < 3:
+        return spread
+    last, before = np.abs(values[-1] - values[-2]), np.abs(values[-2] - values[-3])
+    ratio = np.clip(np.divide(last, before, out=np.zeros_like(last), where=before > 0), 0, 0.9)
+    return np.maximum(spread, last * ratio / (1.0 - ratio))
+
+
+def _no_convergence(recording, method, init, snapshots, worst, wander, settings):
+    name = PARAMETER_NAMES[worst]
+    shown = snapshots[-settings.settle_window:]
+    first = len(snapshots) - len(shown)
+    trail = ", ".join(f"{v[worst]:.4g}" for v, _ in shown)
+    unit = " deg" if worst >= 6 else ""
+    remedies = ["record a longer motion about all three axes" if recording.duration < 60.0
+                else "rotate about all three axes in turn, then together"]
+    if init != "auto":
+        remedies.insert(0, "start from the ellipsoid fit (--init auto)")
+    if settings.max_passes < KondoSettings.max_passes:
+        remedies.append(f"allow more passes than {settings.max_passes}")
+    remedies.append("or use --method refined (it also models soft iron, gyro bias and lag)")
+    return CalibrationRefused(
+        f"method {method} did not settle in {len(snapshots) - 1} passes from the {init} "
+        f"initial values: {name} went {trail}{unit} over passes {first}-{len(snapshots) - 1} "
+        f"(may still move by {wander[worst]:.3g}{unit}, 1-sigma {shown[-1][1][worst]:.2g}{unit}), "
+        f"too unsettled to trust; " + ", ".join(remedies), cause="no-convergence")
 
 
 def _divergence(method, n_pass, time_s, status, init) -> CalibrationRefused:
