@@ -5,6 +5,7 @@ Typical use (a Python prompt, the CLI, or a GUI polling on a timer)::
     acq = Acquisition("/dev/ttyUSB0", "binary-v1")      # or Acquisition.simulated()
     acq.start()                                        # opens the port; InputError if it cannot
     acq.record_to("rec.csv")                           # optional: stream to disk
+    # or acq.record_identified(lambda info: Path(info.get("unit_id", "unit") + ".csv"))
     samples = acq.buffer.drain()                       # new samples since the last drain
     acq.stats.samples, acq.stats.crc_errors            # counters (a consistent snapshot)
     event = acq.events.get_nowait()                    # connected / disconnected / stopped
@@ -16,6 +17,16 @@ used as it is (unwrapped). ``motioncal`` lines carry none, so they are stamped
 ``STALL_S`` behind the arrival clock) the clock is re-anchored to the arrival time, which shows
 as a gap in ``time_s`` rather than compressing the stall away. Arrival times
 (``time.monotonic()`` when the bytes were read) are kept in the buffer for latency checks.
+
+Identification: what the unit says about itself in the stream (``unit_id``; see
+:mod:`magcal.device.protocols`) is in :attr:`Acquisition.device_info` as it arrives.
+:meth:`Acquisition.record_identified` holds the samples back (in memory, up to
+``IDENTIFY_WAIT_S`` after the first one) until the unit has identified itself, then opens the
+recording where a callback says (e.g. ``DIR/<unit_id>.csv``) with ``# unit_id:`` in its
+header; a unit that does not identify itself in time is recorded without one.
+
+The reader uses blocking reads with a timeout; a ``socket://`` port (pyserial's reports only
+"something is waiting") reads everything available at once rather than byte by byte.
 
 Thread-safety: all public methods may be called from any thread. The reader thread is the only
 one touching the port, the decoder and the writer. ``on_event`` callbacks run in the reader
@@ -36,16 +47,20 @@ from typing import Callable
 
 import numpy as np
 import serial
+from serial.urlhandler import protocol_socket
 
 from ..errors import InputError
 from ..recording import Recording
 from ..sensors import SensorDescription
+from ..serialise import utc_now
 from .protocols import DecoderStats, check_protocol, make_decoder, sensor_for_protocol
 from .writer import RecordingWriter
 
 READ_TIMEOUT_S = 0.1
 STALL_S = 0.5
 BUFFER_COLUMNS = 11  # time_s, gyr(3), acc(3), mag(3), arrival
+IDENTIFY_WAIT_S = 1.5  # longer than the emulator's identification interval (1 s)
+MAX_CHUNK = 65536
 
 
 @dataclass(frozen=True)
@@ -73,6 +88,9 @@ class AcquisitionStats:
     skipped_bytes: int = 0
     truncated: int = 0
     overruns: int = 0         # samples that left the ring buffer before anyone drained them
+    info: int = 0             # identification frames or lines received
+    decode_s: float = 0.0     # reader thread's wall time decoding and queueing for the writer
+    max_decode_ms: float = 0.0  # the longest of those for one read
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -190,6 +208,8 @@ class Acquisition:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._writer: RecordingWriter | None = None
+        self._pending: _PendingRecording | None = None
+        self.last_writer: RecordingWriter | None = None  # the latest recording, kept after close
         self._reset()
 
     @classmethod
@@ -211,6 +231,7 @@ class Acquisition:
             return
         self._reset()
         self._serial = open_port(self.port, self.baudrate)
+        self._read = _chunk_reader(self._serial)
         self._stop.clear()
         self._started = time.monotonic()
         self._thread = threading.Thread(target=self._run, name=f"acquisition {self.port}",
@@ -250,21 +271,44 @@ class Acquisition:
         """Stream every sample from now on to ``path`` (see :mod:`magcal.device.writer`)."""
         writer = RecordingWriter(path, {**self.recording_meta(), **(meta or {})})
         with self._lock:
-            previous, self._writer = self._writer, writer
+            previous, self._writer, self._pending = self._writer, writer, None
+            self.last_writer = writer
         if previous:
             previous.close(self.stats.as_dict(), "replaced by a new recording")
         return writer
 
+    def record_identified(self, choose_path: Callable[[dict[str, str]], Path],
+                          meta: dict | None = None, wait_s: float = IDENTIFY_WAIT_S) -> None:
+        """Record every sample from now on, to the path ``choose_path(device_info)`` returns
+        once the unit has said its ``unit_id`` or ``wait_s`` after the first sample (or at the
+        end of the stream); called in the reader thread. A ``unit_id`` in ``meta`` wins over
+        the unit's. The file is only made if a sample arrives; an InputError from
+        ``choose_path`` or the writer becomes an ``error`` event."""
+        pending = _PendingRecording(choose_path, {"started_utc": utc_now(), **(meta or {})},
+                                    wait_s)
+        self.stop_recording()
+        with self._lock:
+            self._pending = pending
+
     def stop_recording(self) -> None:
         with self._lock:
+            self._open_pending(force=True)
             writer, self._writer = self._writer, None
         if writer:
             writer.close(self.stats.as_dict(), "stopped")
 
+    @property
+    def device_info(self) -> dict[str, str]:
+        """What the unit said about itself so far (e.g. ``{"unit_id": "SIM-0003"}``)."""
+        with self._lock:
+            return dict(self._decoder.device_info)
+
     def recording_meta(self) -> dict[str, object]:
         time_base = ("device clock" if self._decoder.has_device_time else
                      f"sample index / nominal rate, re-anchored after stalls over {STALL_S} s")
-        return {"port": self.port, "protocol": self.protocol, "sensor": self.sensor.id,
+        unit = {"unit_id": self._decoder.device_info["unit_id"]} \
+            if "unit_id" in self._decoder.device_info else {}
+        return {**unit, "port": self.port, "protocol": self.protocol, "sensor": self.sensor.id,
                 "model": self.sensor.model, "mag_unit": self.sensor.mag_unit,
                 "rate_hz": self.rate_hz, "time_base": time_base}
 
@@ -281,7 +325,8 @@ class Acquisition:
                 crc_errors=counts.crc_errors, malformed=counts.malformed,
                 dropped=counts.dropped, ignored=counts.ignored, bytes=counts.bytes,
                 skipped_bytes=counts.skipped_bytes, truncated=counts.truncated,
-                overruns=self.buffer.overruns)
+                overruns=self.buffer.overruns, info=counts.info, decode_s=self._decode_s,
+                max_decode_ms=1e3 * self._max_decode_s)
 
     def _reset(self) -> None:
         with self._lock:
@@ -290,6 +335,7 @@ class Acquisition:
             self._samples = 0
             self._first_arrival = self._last_arrival = 0.0
             self._started = 0.0
+            self._decode_s = self._max_decode_s = 0.0
         self.buffer.clear()
 
     def _emit(self, kind: str, message: str, cause: str = "") -> None:
@@ -303,7 +349,7 @@ class Acquisition:
         cause = ""
         try:
             while not self._stop.is_set():
-                data = self._serial.read(self._serial.in_waiting or 1)
+                data = self._read()
                 if data:
                     self._ingest(data, time.monotonic())
                 self._tick_writer()
@@ -324,20 +370,29 @@ class Acquisition:
     def _ingest(self, data: bytes, arrival: float) -> None:
         with self._lock:
             rows = self._decoder.feed(data)
-            if not len(rows):
-                return
-            if not self._decoder.has_device_time:
-                rows[:, 0] = self._clock.stamp(len(rows), arrival)
-            if not self._samples:
-                self._first_arrival = arrival
-            self._samples += len(rows)
-            self._last_arrival = arrival
-            if self._writer:
-                self._writer.write(rows)
-        self.buffer.push(np.column_stack([rows, np.full(len(rows), arrival)]))
+            if len(rows):
+                self._accept_rows(rows, arrival)
+            busy = time.monotonic() - arrival
+            self._decode_s += busy
+            self._max_decode_s = max(self._max_decode_s, busy)
+        if len(rows):
+            self.buffer.push(np.column_stack([rows, np.full(len(rows), arrival)]))
+
+    def _accept_rows(self, rows: np.ndarray, arrival: float) -> None:
+        if not self._decoder.has_device_time:
+            rows[:, 0] = self._clock.stamp(len(rows), arrival)
+        if not self._samples:
+            self._first_arrival = arrival
+        self._samples += len(rows)
+        self._last_arrival = arrival
+        if self._writer:
+            self._writer.write(rows)
+        elif self._pending:
+            self._pending.hold(rows, arrival)
 
     def _tick_writer(self) -> None:
         with self._lock:
+            self._open_pending()
             writer = self._writer
             if not writer:
                 return
@@ -348,11 +403,73 @@ class Acquisition:
                 self._writer, cause = None, str(exc)
         self._emit("error", f"recording to {writer.path} failed: the disk is full or gone?", cause)
 
+    def _open_pending(self, force: bool = False) -> None:
+        """Open a :meth:`record_identified` recording once the unit is known (or ``force``:
+        now, as it is); only if a sample arrived. Caller holds the lock."""
+        pending = self._pending
+        if not pending or not pending.ready(self._decoder.device_info, force):
+            return
+        self._pending = None
+        if not pending.rows:
+            return
+        try:
+            path = pending.choose_path(dict(self._decoder.device_info))
+            writer = RecordingWriter(path, {**self.recording_meta(), **pending.meta})
+        except InputError as exc:
+            self._emit("error", str(exc), "recording not opened")
+            return
+        for rows in pending.rows:
+            writer.write(rows)
+        self._writer = self.last_writer = writer
+
     def _close_writer(self, ended: str) -> None:
         with self._lock:
+            self._open_pending(force=True)
             writer, self._writer = self._writer, None
         if writer:
             writer.close(self.stats.as_dict(), ended)
+
+
+@dataclass
+class _PendingRecording:
+    """Samples held until the unit has identified itself (Acquisition.record_identified)."""
+
+    choose_path: Callable[[dict[str, str]], Path]
+    meta: dict
+    wait_s: float
+    rows: list[np.ndarray] = field(default_factory=list)
+    deadline: float | None = None
+
+    def hold(self, rows: np.ndarray, arrival: float) -> None:
+        if self.deadline is None:
+            self.deadline = arrival + self.wait_s
+        self.rows.append(rows)
+
+    def ready(self, device_info: dict[str, str], force: bool) -> bool:
+        known = "unit_id" in device_info or "unit_id" in self.meta
+        late = self.deadline is not None and time.monotonic() >= self.deadline
+        return force or (bool(self.rows) and (known or late))
+
+
+def _chunk_reader(ser: serial.SerialBase) -> Callable[[], bytes]:
+    """A function returning what the port has now, waiting up to its timeout for a byte.
+
+    pyserial's ``in_waiting`` counts queued bytes on serial ports; on ``socket://`` it is only
+    0 or 1, so there: one blocking byte, then everything queued without waiting.
+    """
+    if not isinstance(ser, protocol_socket.Serial):
+        return lambda: ser.read(ser.in_waiting or 1)
+
+    def read_socket() -> bytes:
+        first = ser.read(1)
+        if not first:
+            return first
+        ser.timeout = 0
+        try:
+            return first + ser.read(MAX_CHUNK)
+        finally:
+            ser.timeout = READ_TIMEOUT_S
+    return read_socket
 
 
 def open_port(port: str, baudrate: int = 115200) -> serial.SerialBase:

@@ -1,29 +1,42 @@
-"""A simulated sensor unit on a real pseudo-terminal.
+"""A simulated sensor unit on a real pseudo-terminal, or on a loopback TCP socket.
 
-:class:`EmulatedUnit` opens a pty (raw mode: no echo, no CR/LF translation), and a thread
-streams :class:`magcal.simulate.Simulator` samples through the pty's master side, encoded in one
-of the wire protocols, at a fixed rate. Any serial client (pyserial, ``magcal record``, the
-GUI's port list) opens :attr:`EmulatedUnit.port` like a USB-serial adapter, so everything
-downstream runs the real tty stack.
+:class:`EmulatedUnit` opens a port and a thread streams :class:`magcal.simulate.Simulator`
+samples through it, encoded in one of the wire protocols, at a fixed rate. Any serial client
+(pyserial, ``magcal record``, the GUI's port list) opens :attr:`EmulatedUnit.port` like a
+USB-serial adapter, so everything downstream runs the real stack. Two transports:
+
+* ``pty``: a pseudo-terminal (raw mode: no echo, no CR/LF translation); the port is its path.
+* ``socket``: a TCP server on 127.0.0.1 only (never another address); the port is the pyserial
+  URL ``socket://127.0.0.1:PORT``. For systems without ptys (Windows): chosen by
+  :func:`default_transport` where ptys are missing; ``MAGCAL_EMULATOR_TRANSPORT=pty|socket``
+  forces one. One client at a time; a new one may connect after the previous one left.
+
+Each seed is its own unit (:func:`unit_config`): seed 0 is the paper's unit as
+``magcal simulate`` makes it; any other seed draws its own magnetometer calibration, gyro
+bias, mounting (heading, lever arm) and motion timing, so that several emulated units side by
+side are distinguishable and each has its own truth (:attr:`EmulatedUnit.truth`). The unit
+identifies itself in the stream every ``ID_INTERVAL_S`` (``unit_id``, default
+``SIM-<seed>``; see :mod:`magcal.device.protocols`), so a recorder joining at any time learns
+who it is.
 
 Faults, each drawn per frame from a seeded generator: ``garbage`` (a burst of line noise before
 the frame), ``drop`` (the frame is not sent; binary-v1's ``seq`` still advances, as on a unit
 whose radio lost it), ``bad_crc`` (binary-v1: a wrong CRC; text: a broken separator) and
 ``unplug_after`` (half a frame, then the port closes). Like a real unit, the emulator does not
-wait for a reader: bytes nobody reads are lost once the pty's buffer is full.
+wait for a reader: bytes nobody reads are lost once the pty's buffer is full (socket: when no
+client is connected, or its send buffer is full).
 """
 
 from __future__ import annotations
 
 import errno
-import fcntl
+import functools
 import math
 import os
-import pty
-import termios
+import select
+import socket
 import threading
 import time
-import tty
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,21 +48,85 @@ from ..simulate import SCENARIOS, SimulationConfig, Simulator
 from .protocols import Encoder, make_encoder, sensor_for_protocol
 
 DRAIN_TIMEOUT_S = 1.0  # at the end, wait this long for a reader to take what was sent
+ID_INTERVAL_S = 1.0    # the unit repeats its identification this often
+TRANSPORTS = ("pty", "socket")
+TRANSPORT_ENV = "MAGCAL_EMULATOR_TRANSPORT"
+LOOPBACK = "127.0.0.1"  # the socket transport serves this address only
 
 
-def simulation_config(sensor: SensorDescription, rate_hz: float) -> SimulationConfig:
-    """The paper's simulated unit, quantised like ``sensor``.
+@functools.cache
+def ptys_available() -> bool:
+    """True where pseudo-terminals work (POSIX with the pty/termios modules and a usable
+    /dev/ptmx); False on Windows."""
+    if os.name != "posix" or not hasattr(os, "openpty"):
+        return False
+    try:
+        import pty  # noqa: F401
+        import termios  # noqa: F401
+        import tty  # noqa: F401
+        master, slave = os.openpty()
+    except (ImportError, OSError):
+        return False
+    os.close(master)
+    os.close(slave)
+    return True
+
+
+def default_transport() -> str:
+    """``$MAGCAL_EMULATOR_TRANSPORT`` when set, else ``pty`` where ptys work, else ``socket``."""
+    forced = os.environ.get(TRANSPORT_ENV, "").strip().lower()
+    if forced:
+        check_transport(forced, f"${TRANSPORT_ENV}")
+        return forced
+    return "pty" if ptys_available() else "socket"
+
+
+def check_transport(transport: str, source: str = "--transport") -> None:
+    if transport not in TRANSPORTS:
+        raise InputError(f"{source} {transport!r} is not a transport: use pty or socket")
+    if transport == "pty" and not ptys_available():
+        raise InputError(f"{source} pty: this system has no pseudo-terminals; use the socket "
+                         "transport (socket://127.0.0.1:PORT)")
+
+
+def unit_config(seed: int, base: SimulationConfig | None = None) -> SimulationConfig:
+    """The simulated unit of ``seed``: the paper's unit for seed 0, else its own unit.
+
+    Drawn per seed: magnetometer sensitivity (x0.8..1.2 per axis), offset (within +-6 field
+    magnitudes per axis), misalignment (Z-Y-Z angles within +-3 deg), gyro bias (+-0.3 deg/s),
+    heading (0..360 deg), lever arm, the still period (2..4 s) and the motion's length
+    (50..70 s), which retimes every phase. The lab's field (dip) is shared by all units.
+    """
+    base = base or SCENARIOS["paper"]
+    if seed == 0:
+        return base
+    rng = np.random.default_rng([seed, 2])
+    sensitivity = np.asarray(base.mag_sensitivity) * rng.uniform(0.8, 1.2, 3)
+    offset = rng.uniform(-6, 6, 3) * float(np.mean(sensitivity))
+    lever = (*rng.uniform(-0.05, 0.05, 2), -rng.uniform(0.1, 0.4))
+    return base.with_overrides(
+        mag_sensitivity=tuple(sensitivity.round(1)), mag_offset=tuple(offset.round(1)),
+        mag_alignment_zyz_deg=tuple(rng.uniform(-3, 3, 3).round(2)),
+        gyro_bias_deg_s=tuple(rng.uniform(-0.3, 0.3, 3).round(3)),
+        heading_deg=float(rng.uniform(0, 360)), lever_arm_m=tuple(np.round(lever, 3)),
+        still_s=float(rng.uniform(2, 4)), duration_s=float(rng.uniform(50, 70)))
+
+
+def simulation_config(sensor: SensorDescription, rate_hz: float,
+                      seed: int = 0) -> SimulationConfig:
+    """The simulated unit of ``seed`` (:func:`unit_config`), quantised like ``sensor``.
 
     The simulator models the paper's unit (magnetometer in counts). For a unit that reports a
     field unit (e.g. uT) the magnetometer's sensitivity and offset are rescaled to the
     description's nominal sensitivity, keeping the same relative imperfections.
     """
-    paper = SCENARIOS["paper"]
+    paper = unit_config(seed)
     config = paper.with_overrides(rate_hz=rate_hz, gyro_lsb_per_deg_s=sensor.gyro_lsb_per_deg_s,
                                   acc_lsb_per_g=sensor.accel_lsb_per_g)
     if sensor.mag_unit == "counts":
         return config
-    scale = float(np.mean(sensor.nominal_sensitivity)) / float(np.mean(paper.mag_sensitivity))
+    nominal = SCENARIOS["paper"].mag_sensitivity  # the same scale for every seed
+    scale = float(np.mean(sensor.nominal_sensitivity)) / float(np.mean(nominal))
     return config.with_overrides(
         mag_sensitivity=tuple(scale * np.asarray(paper.mag_sensitivity)),
         mag_offset=tuple(scale * np.asarray(paper.mag_offset) + sensor.nominal_offset),
@@ -69,8 +146,10 @@ class SampleSource:
     def __init__(self, sensor: SensorDescription, rate_hz: float, seed: int = 0,
                  motion_seconds: float | None = None):
         self.rate_hz = rate_hz
-        config = simulation_config(sensor, rate_hz).with_overrides(duration_s=motion_seconds)
+        config = simulation_config(sensor, rate_hz, seed).with_overrides(
+            duration_s=motion_seconds)
         self._simulator = Simulator(config, seed)
+        self.truth = self._simulator.truth  # the calibration this unit's stream follows
         self._period = config.duration_s
         self._block = max(1, int(round(rate_hz)))
         self._made = 0  # samples generated so far
@@ -95,17 +174,22 @@ class EmulatorStats:
     corrupted: int = 0      # frames sent with a bad CRC / broken separator
     garbage_bursts: int = 0
     garbage_bytes: int = 0
-    lost_bytes: int = 0     # not written because the pty buffer was full (nobody reading)
+    lost_bytes: int = 0     # not written: the port's buffer was full, or no client (socket)
+    id_frames: int = 0      # identification frames or lines sent
 
 
 class EmulatedUnit:
-    """A simulated unit streaming on a pseudo-terminal; use as a context manager or start/stop.
+    """A simulated unit streaming on a port; use as a context manager or start/stop.
 
-    ``port`` is the path to open (the symlink ``link`` when given). ``motion_seconds`` is the
-    length of the simulated calibration motion (60 s), repeated. ``seconds`` ends the stream
-    cleanly, ``unplug_after`` ends it in the middle of a frame; either closes the port, as
-    pulling the cable does. ``log_send_times`` keeps ``(sample_index, time.monotonic())`` per
-    frame in :attr:`send_log` (for latency measurements).
+    ``port`` is the path or URL to open (the symlink ``link`` when given, pty only).
+    ``transport`` is ``pty`` or ``socket`` (default: :func:`default_transport`); ``tcp_port``
+    the socket transport's port (default: a free one). ``unit_id`` is what the unit says it is
+    (default ``SIM-<seed>``; ``""``: it does not identify itself). ``motion_seconds`` is the
+    length of the simulated calibration motion (the seed's, see :func:`unit_config`),
+    repeated. ``seconds`` ends the stream cleanly, ``unplug_after`` ends it in the middle of a
+    frame; either closes the port, as pulling the cable does. ``log_send_times`` keeps
+    ``(sample_index, time.monotonic())`` per frame in :attr:`send_log` (for latency
+    measurements).
 
     Thread-safety: :meth:`start`, :meth:`stop` and :meth:`wait` may be called from any thread;
     :attr:`stats` and :attr:`send_log` are written by the streaming thread only.
@@ -117,7 +201,8 @@ class EmulatedUnit:
                  unplug_after: float | None = None, seed: int = 0,
                  link: str | os.PathLike | None = None, motion_seconds: float | None = None,
                  log_send_times: bool = False, time_scale: float = 1.0,
-                 encoder: Encoder | None = None):
+                 encoder: Encoder | None = None, unit_id: str | None = None,
+                 transport: str | None = None, tcp_port: int = 0):
         self.sensor = sensor or sensor_for_protocol(protocol)
         self.protocol = protocol
         self.rate_hz = float(rate_hz or self.sensor.rate_hz)
@@ -127,31 +212,41 @@ class EmulatedUnit:
         if self.rate_hz <= 0 or time_scale <= 0:
             raise InputError(f"rate {self.rate_hz} Hz (time scale {time_scale}) is not positive: "
                              "use e.g. --rate 100")
+        self.transport = transport or default_transport()
+        check_transport(self.transport)
+        if link and self.transport != "pty":
+            raise InputError("--link needs the pty transport: the socket transport's port is "
+                             "a URL (socket://127.0.0.1:PORT)")
+        self.unit_id = _checked_unit_id(f"SIM-{seed:04d}" if unit_id is None else unit_id)
         self.send_rate_hz = self.rate_hz * time_scale
         self.encoder = encoder or make_encoder(protocol, self.sensor)
+        self._identification = (self.encoder.identify({"unit_id": self.unit_id})
+                                if self.unit_id else b"")
         self.faults = {"garbage": garbage, "drop": drop, "bad_crc": bad_crc}
         self.seconds, self.unplug_after = seconds, unplug_after
-        self.link = Path(link) if link else None
         self.stats = EmulatorStats()
         self.send_log: list[tuple[int, float]] | None = [] if log_send_times else None
         self.source = SampleSource(self.sensor, self.rate_hz, seed, motion_seconds)
+        self.seed = seed
         self._rng = np.random.default_rng([seed, 1])
         self._stop = threading.Event()
         self._streaming = threading.Event()
         self._thread: threading.Thread | None = None
-        self._master = self._slave = -1
+        self._link = (_PtyLink(Path(link) if link else None) if self.transport == "pty"
+                      else _SocketLink(tcp_port))
+        self._next_id = 0.0
         self.port = ""
+
+    @property
+    def truth(self):
+        """The calibration truth of this unit's stream (:class:`magcal.simulate.Truth`)."""
+        return self.source.truth
 
     # -- life cycle -------------------------------------------------------------------------
     def start(self, paused: bool = False) -> "EmulatedUnit":
-        """Open the pty and start streaming (``paused``: only once :meth:`resume` is called,
+        """Open the port and start streaming (``paused``: only once :meth:`resume` is called,
         e.g. when a reader has opened the port, so that it sees the stream from sample 0)."""
-        self._master, self._slave = pty.openpty()
-        tty.setraw(self._slave)  # no echo, no CR/LF translation before a client sets its mode
-        os.set_blocking(self._master, False)
-        self.port = os.ttyname(self._slave)
-        if self.link:
-            self._make_link()
+        self.port = self._link.open()
         self._thread = threading.Thread(target=self._run, name=f"emulated-unit {self.port}",
                                         daemon=True)
         if not paused:
@@ -184,21 +279,6 @@ class EmulatedUnit:
     def __exit__(self, *exc) -> None:
         self.stop()
 
-    def _make_link(self) -> None:
-        if self.link.is_symlink():
-            self.link.unlink()
-        elif self.link.exists():
-            raise InputError(f"--link {self.link} exists and is not a symlink: choose another path")
-        self.link.symlink_to(self.port)
-        self.port = str(self.link)
-
-    def _close(self) -> None:
-        if self.link and self.link.is_symlink():
-            self.link.unlink()
-        for fd in (self._master, self._slave):
-            os.close(fd)
-        self._master = self._slave = -1
-
     # -- streaming --------------------------------------------------------------------------
     def _run(self) -> None:
         end = min(s for s in (self.seconds, self.unplug_after, float("inf")) if s is not None)
@@ -213,23 +293,27 @@ class EmulatedUnit:
                     break
                 due = min(int(elapsed * self.send_rate_hz) + 1, last_index)
                 if due > sent_index:
-                    self._send(self._frames(due - sent_index), sent_index)
+                    self._send(self._frames(due - sent_index), sent_index, elapsed)
                     sent_index = due
                 ahead = sent_index / self.send_rate_hz - (time.monotonic() - start)
                 self._stop.wait(max(0.0, ahead))
             if end == self.unplug_after and not self._stop.is_set():
                 half = self._frames(1)[0]
                 self._write(half[:len(half) // 2])
-            self._drain()
+            self._link.drain(DRAIN_TIMEOUT_S)
         finally:
-            self._close()
+            self._link.close()
 
     def _frames(self, n: int) -> list[bytes]:
         return self.encoder.encode(*self.source.take(n))
 
-    def _send(self, frames: list[bytes], first_index: int) -> None:
+    def _send(self, frames: list[bytes], first_index: int, elapsed: float) -> None:
         draws = self._rng.random((len(frames), 3))
         out, kept = [], []
+        if self._identification and elapsed >= self._next_id:
+            out.append(self._identification)
+            self.stats.id_frames += 1
+            self._next_id = elapsed + ID_INTERVAL_S
         for index, frame, (u_garbage, u_drop, u_bad) in zip(
                 range(first_index, first_index + len(frames)), frames, draws):
             if u_garbage < self.faults["garbage"]:
@@ -253,28 +337,145 @@ class EmulatedUnit:
 
     def _write(self, data: bytes) -> bool:
         """Write without blocking; True when everything was written."""
-        view = memoryview(data)
-        while view:
-            try:
-                view = view[os.write(self._master, view):]
-            except BlockingIOError:
-                self.stats.lost_bytes += len(view)
-                return False
-        return True
+        written = self._link.write(data)
+        self.stats.lost_bytes += len(data) - written
+        return written == len(data)
 
-    def _drain(self) -> None:
+
+def _checked_unit_id(unit_id: str) -> str:
+    if unit_id and not (len(unit_id) <= 48 and unit_id.isprintable() and ";" not in unit_id
+                        and unit_id.strip() == unit_id):
+        raise InputError(f"--unit-id {unit_id!r}: use at most 48 printable characters, no ';' "
+                         "and no leading or trailing space")
+    return unit_id
+
+
+class _PtyLink:
+    """A pseudo-terminal: the emulator writes the master side, clients open the slave's path."""
+
+    def __init__(self, link: Path | None):
+        self.link = link
+        self._master = self._slave = -1
+
+    def open(self) -> str:
+        import tty
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)  # no echo, no CR/LF translation before a client sets its mode
+        os.set_blocking(self._master, False)
+        port = os.ttyname(self._slave)
+        if self.link:
+            self._make_link(port)
+            port = str(self.link)
+        return port
+
+    def write(self, data: bytes) -> int:
+        view, written = memoryview(data), 0
+        while written < len(data):
+            try:
+                written += os.write(self._master, view[written:])
+            except BlockingIOError:
+                break
+        return written
+
+    def drain(self, timeout: float) -> None:
         """Give a reader the chance to take the bytes still in the pty before it closes.
 
         The kernel moves written bytes to the reader's queue asynchronously, so an empty
         queue only counts once it has stayed empty for a few polls.
         """
-        deadline, empty_polls = time.monotonic() + DRAIN_TIMEOUT_S, 0
+        deadline, empty_polls = time.monotonic() + timeout, 0
         while time.monotonic() < deadline and empty_polls < 5:
             time.sleep(0.01)
             empty_polls = empty_polls + 1 if _queued_bytes(self._slave) == 0 else 0
 
+    def close(self) -> None:
+        if self.link and self.link.is_symlink():
+            self.link.unlink()
+        for fd in (self._master, self._slave):
+            if fd >= 0:
+                os.close(fd)
+        self._master = self._slave = -1
+
+    def _make_link(self, port: str) -> None:
+        if self.link.is_symlink():
+            self.link.unlink()
+        elif self.link.exists():
+            raise InputError(f"--link {self.link} exists and is not a symlink: choose another path")
+        self.link.symlink_to(port)
+
+
+class _SocketLink:
+    """A TCP server on the loopback address; one client at a time, accepted as it comes."""
+
+    def __init__(self, tcp_port: int = 0):
+        if not 0 <= int(tcp_port) <= 65535:
+            raise InputError(f"--tcp-port {tcp_port} is not a TCP port: use 1..65535 or 0 "
+                             "(any free port)")
+        self.tcp_port = int(tcp_port)
+        self._server: socket.socket | None = None
+        self._client: socket.socket | None = None
+
+    def open(self) -> str:
+        try:
+            self._server = socket.create_server((LOOPBACK, self.tcp_port))
+        except OSError as exc:
+            raise InputError(f"cannot serve on {LOOPBACK}:{self.tcp_port} ({exc.strerror or exc})"
+                             ": choose another --tcp-port, or 0 for any free port") from None
+        self._server.setblocking(False)
+        return f"socket://{LOOPBACK}:{self._server.getsockname()[1]}"
+
+    def write(self, data: bytes) -> int:
+        client = self._client or self._accept()
+        written = 0
+        while client and written < len(data):
+            try:
+                written += client.send(data[written:])
+            except BlockingIOError:
+                break
+            except OSError:  # the client went away: wait for the next one
+                self._drop_client()
+                break
+        return written
+
+    def _accept(self) -> socket.socket | None:
+        try:
+            client, _ = self._server.accept()
+        except (BlockingIOError, OSError):
+            return None
+        client.setblocking(False)
+        client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._client = client
+        return client
+
+    def drain(self, timeout: float) -> None:
+        """Send what is queued, then wait (up to ``timeout``) for the client to hang up."""
+        client = self._client
+        if not client:
+            return
+        try:
+            client.shutdown(socket.SHUT_WR)  # the client reads everything, then end of stream
+            deadline = time.monotonic() + timeout
+            while (left := deadline - time.monotonic()) > 0:
+                if select.select([client], [], [], left)[0] and not client.recv(4096):
+                    break
+        except OSError:
+            pass
+
+    def close(self) -> None:
+        self._drop_client()
+        if self._server:
+            self._server.close()
+            self._server = None
+
+    def _drop_client(self) -> None:
+        if self._client:
+            self._client.close()
+            self._client = None
+
 
 def _queued_bytes(fd: int) -> int:
+    import fcntl
+    import termios
     try:
         raw = fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0")
     except OSError as exc:

@@ -11,11 +11,20 @@ on bad bytes: it resynchronises, and counts every problem in :class:`DecoderStat
 
 Encoders do the reverse, one ``bytes`` object per sample, so that the emulator can drop,
 corrupt or interleave garbage frame by frame.
+
+**Identification** (an extension of CONTRACTS section 5; readers that do not know it skip it as
+noise): a unit may say who it is, repeated in the stream (a reader can join at any time).
+``binary-v1``: an info frame ``A5 5A | len=n (u8, 1..64) | type=0x02 | n bytes of UTF-8
+"key=value;key=value" | crc16`` (CRC over bytes 2..n+3, as for samples). Text protocols: a line
+``# key: value`` (the recording file's metadata syntax). Decoders collect the pairs in
+:attr:`Decoder.device_info` (e.g. ``{"unit_id": "SIM-0003"}``) and count them in
+``DecoderStats.info``.
 """
 
 from __future__ import annotations
 
 import math
+import re
 import struct
 from binascii import crc_hqx
 from dataclasses import asdict, dataclass
@@ -32,6 +41,8 @@ SYNC = b"\xa5\x5a"
 FRAME_LEN = 30
 PAYLOAD_LEN = 24
 FRAME_TYPE = 0x01
+INFO_TYPE = 0x02
+INFO_MAX_LEN = 64  # longest info payload
 _HEADER = struct.Struct("<BBHI9h")  # len, type, seq, t_us, 9 x i16 (bytes 2..27)
 _CRC = struct.Struct("<H")
 _I16 = (-32768, 32767)
@@ -49,6 +60,7 @@ class DecoderStats:
     malformed: int = 0      # lines that do not parse, bad headers, repeated or backward frames
     dropped: int = 0        # seq gaps: samples missing (lost on the way, or rejected above)
     ignored: int = 0        # well-formed lines with no new sample (CSV header, Uni: after Raw:)
+    info: int = 0           # identification frames or lines (device_info)
     bytes: int = 0          # bytes received
     skipped_bytes: int = 0  # bytes outside any good frame (garbage, bad frames)
     truncated: int = 0      # 1 when the stream ended inside a frame
@@ -72,6 +84,17 @@ def check_protocol(protocol: str) -> None:
         raise InputError(f"unknown protocol '{protocol}': use one of {', '.join(PROTOCOLS)}")
 
 
+_INFO_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,31}")
+_TEXT_INFO = re.compile(rb"#\s*([A-Za-z_][A-Za-z0-9_]*)\s*:\s*(.*)")
+MAX_INFO_KEYS = 16
+
+
+def _info_value(raw: bytes) -> str | None:
+    """A printable, single-line value of at most 64 characters, or None."""
+    text = raw.decode("utf-8", "replace").strip()
+    return text if 0 < len(text) <= 64 and text.isprintable() else None
+
+
 def _scale_vector(sensor: SensorDescription) -> np.ndarray:
     """Physical units per count for gyr, acc, mag (recording column order)."""
     return np.repeat([sensor.gyro_rad_s_per_lsb, sensor.accel_m_s2_per_lsb,
@@ -87,6 +110,7 @@ class Decoder:
     def __init__(self, sensor: SensorDescription | None = None):
         self.sensor = sensor or sensor_for_protocol(self.protocol)
         self.stats = DecoderStats()
+        self.device_info: dict[str, str] = {}  # what the unit said about itself (unit_id...)
         self._buf = bytearray()
         self._scale = np.ones(9)  # physical units per wire unit, recording column order
 
@@ -108,6 +132,20 @@ class Decoder:
 
     def _decode(self) -> list[tuple]:
         raise NotImplementedError
+
+    def _add_info(self, pairs: list[tuple[bytes, bytes]]) -> bool:
+        """Keep well-formed ``key, value`` pairs; False when none is."""
+        good = False
+        for key, raw in pairs:
+            name, value = key.decode("ascii", "replace").strip(), _info_value(raw)
+            if not (_INFO_KEY.fullmatch(name) and value):
+                continue
+            if name in self.device_info or len(self.device_info) < MAX_INFO_KEYS:
+                self.device_info[name] = value
+                good = True
+        if good:
+            self.stats.info += 1
+        return good
 
 
 class BinaryV1Decoder(Decoder):
@@ -134,22 +172,31 @@ class BinaryV1Decoder(Decoder):
                 break
             stats.skipped_bytes += start - pos
             pos = start
-            if not _header_plausible(buf[pos + 2:pos + 4]):
+            length = _frame_length(buf[pos + 2:pos + 4])
+            if length is None:
                 stats.malformed += 1
-            elif len(buf) - pos < FRAME_LEN:
+            elif length == 0 or len(buf) - pos < length:
                 break
-            elif crc16_ccitt_false(buf[pos + 2:pos + 28]) != _CRC.unpack_from(buf, pos + 28)[0]:
+            elif crc16_ccitt_false(buf[pos + 2:pos + length - 2]) != \
+                    _CRC.unpack_from(buf, pos + length - 2)[0]:
                 stats.crc_errors += 1
             else:
-                row = self._row(*_HEADER.unpack_from(buf, pos + 2)[2:])
-                if row is not None:
-                    rows.append(row)
-                pos += FRAME_LEN
+                if buf[pos + 3] == FRAME_TYPE:
+                    row = self._row(*_HEADER.unpack_from(buf, pos + 2)[2:])
+                    if row is not None:
+                        rows.append(row)
+                elif not self._info_frame(bytes(buf[pos + 4:pos + length - 2])):
+                    stats.malformed += 1
+                pos += length
                 continue
             stats.skipped_bytes += 1
             pos += 1
         del buf[:pos]
         return rows
+
+    def _info_frame(self, payload: bytes) -> bool:
+        pairs = [item.partition(b"=")[::2] for item in payload.split(b";")]
+        return self._add_info(pairs)
 
     def _row(self, seq: int, t_us: int, *counts: int) -> tuple | None:
         if self._last_seq is not None:
@@ -164,9 +211,19 @@ class BinaryV1Decoder(Decoder):
         return (self._elapsed_us * 1e-6, *counts)
 
 
-def _header_plausible(length_and_type: bytes) -> bool:
-    """The bytes after a sync (possibly not all received yet) could start a v1 frame."""
-    return bytes((PAYLOAD_LEN, FRAME_TYPE)).startswith(length_and_type)
+def _frame_length(length_and_type: bytes) -> int | None:
+    """The whole length of the frame that the bytes after a sync start (0: more bytes needed
+    to tell), or None when they cannot start a sample or info frame."""
+    if not length_and_type:
+        return 0
+    length = length_and_type[0]
+    if len(length_and_type) < 2:
+        return 0 if length == PAYLOAD_LEN or 1 <= length <= INFO_MAX_LEN else None
+    if length_and_type[1] == FRAME_TYPE and length == PAYLOAD_LEN:
+        return FRAME_LEN
+    if length_and_type[1] == INFO_TYPE and 1 <= length <= INFO_MAX_LEN:
+        return length + 6  # sync, len, type, payload, crc
+    return None
 
 
 class _LineDecoder(Decoder):
@@ -193,6 +250,12 @@ class _LineDecoder(Decoder):
     def _reject(self, line: bytes) -> None:
         self.stats.malformed += 1
         self.stats.skipped_bytes += len(line)
+
+    def _comment(self, line: bytes) -> None:
+        """A ``#`` line: identification (``# key: value``) or a comment to ignore."""
+        match = _TEXT_INFO.fullmatch(line)
+        if not (match and self._add_info([match.groups()])):
+            self.stats.ignored += 1
 
     def _parse(self, line: bytes):
         raise NotImplementedError
@@ -222,6 +285,8 @@ class MotionCalDecoder(_LineDecoder):
         self._kind: bytes | None = None
 
     def _parse(self, line: bytes):
+        if line.startswith(b"#"):
+            return self._comment(line)
         kind, _, body = line.partition(b":")
         fields = body.split(b",")
         known = kind in self._KINDS and len(fields) == 9
@@ -248,7 +313,9 @@ class CsvDecoder(_LineDecoder):
         self._last_time = -math.inf
 
     def _parse(self, line: bytes):
-        if line.startswith((b"#", b"time_s")):
+        if line.startswith(b"#"):
+            return self._comment(line)
+        if line.startswith(b"time_s"):
             self.stats.ignored += 1
             return None
         fields = line.split(b",")
@@ -271,6 +338,11 @@ class Encoder:
 
     def encode(self, time_s, gyr, acc, mag) -> list[bytes]:
         raise NotImplementedError
+
+    def identify(self, info: dict[str, str]) -> bytes:
+        """The unit's identification (see the module docstring): ``# key: value`` lines."""
+        end = getattr(self, "line_end", b"\n")
+        return b"".join(f"# {k}: {v}".encode() + end for k, v in info.items())
 
     def corrupt(self, frame: bytes) -> bytes:
         """A damaged copy of a frame that a decoder must reject (text: a broken separator)."""
@@ -304,6 +376,14 @@ class BinaryV1Encoder(Encoder):
             frames.append(SYNC + body + _CRC.pack(crc16_ccitt_false(body)))
             self.seq += 1
         return frames
+
+    def identify(self, info: dict[str, str]) -> bytes:
+        payload = ";".join(f"{k}={v}" for k, v in info.items()).encode()
+        if not 1 <= len(payload) <= INFO_MAX_LEN:
+            raise InputError(f"unit identification '{payload.decode()}' is longer than "
+                             f"{INFO_MAX_LEN} bytes: use a shorter unit id")
+        body = bytes((len(payload), INFO_TYPE)) + payload
+        return SYNC + body + _CRC.pack(crc16_ccitt_false(body))
 
     def corrupt(self, frame: bytes) -> bytes:
         return frame[:-2] + bytes([frame[-2] ^ 0xFF, frame[-1]])
