@@ -13,9 +13,9 @@ import sys
 
 from .. import __version__
 from ..errors import MagcalError
-from . import core, device, posture
+from . import core, device, lab, posture
 
-COMMAND_MODULES = (core, device, posture)
+COMMAND_MODULES = (core, device, posture, lab)
 
 
 class _Parser(argparse.ArgumentParser):

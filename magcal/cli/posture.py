@@ -18,9 +18,15 @@ def register(commands) -> None:
         "posture", help="estimate orientation (VQF fusion, or gyro integration only)",
         description="Orientation per recording row: time_s, qw, qx, qy, qz, roll_deg, "
                     "pitch_deg, yaw_deg (body -> world ENU, R = Rz(yaw) Ry(pitch) Rx(roll)).")
-    posture.add_argument("recording", type=Path, metavar="REC.csv")
-    posture.add_argument("--profile", type=Path, metavar="P.json",
-                         help="calibrate the magnetometer with this profile (default: raw)")
+    posture.add_argument("recording", type=Path, nargs="+", metavar="REC.csv",
+                         help="one recording; several only with --format opensense")
+    posture.add_argument("--profile", type=Path, action="append", metavar="P.json",
+                         help="calibrate the magnetometer with this profile (default: raw); "
+                              "for several recordings one each, paired by unit_id or order, "
+                              "or one set.json")
+    posture.add_argument("--format", choices=("csv", "opensense"), default="csv",
+                         help="csv (default) or an OpenSim OpenSense quaternion .sto "
+                              "(one column <segment>_imu per recording, ENU z-up world)")
     posture.add_argument("--no-mag", action="store_true",
                          help="6D fusion: gyroscope and accelerometer only")
     posture.add_argument("--gyro-only", action="store_true",
@@ -53,6 +59,11 @@ def _fusion_options(parser: argparse.ArgumentParser, rejection_default: bool) ->
 
 
 def run_posture(args) -> int:
+    from .lab import run_posture_opensense, single_posture_inputs
+
+    if args.format == "opensense":
+        return run_posture_opensense(args)
+    args.recording, args.profile = single_posture_inputs(args)
     if args.gyro_only and (args.profile or args.no_mag):
         raise InputError("--gyro-only uses no magnetometer: drop --profile and --no-mag")
     if args.profile and args.no_mag:

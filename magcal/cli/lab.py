@@ -1,0 +1,262 @@
+"""``magcal import`` and ``magcal posture --format opensense`` (CONTRACTS.md sections 4, 6).
+
+Import: every input is read and checked before anything is written. One input and an output
+ending in ``.csv``/``.csv.gz`` writes that file; otherwise the output is a folder with one
+recording per input, ``<unit_id>.csv`` (the file's stem where there is no unit id), as
+``magcal record`` names them.
+
+Posture for OpenSense, one recording or a set (one column per unit, on a common time base):
+
+- column name: ``<segment>_imu`` from the recording's ``# segment:`` line; without one, the
+  unit id (``<unit_id>_imu``), else the file stem, with a note to set the segment (the IMU
+  placer attaches a column to the model body named before ``_imu``). Two columns with one
+  name are refused.
+- profiles pair with recordings one to one: by ``unit_id`` when every recording and every
+  profile names one (recordings' ids distinct), else in the order given. A profile set
+  (``set.json`` from ``calibrate ... -o DIR``) given as the only ``--profile`` pairs by unit id.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..formats import IMPORT_FORMATS, parse_column_map, read_columns, read_xsens
+from ..formats.common import check_output_file, check_output_folder, is_recording_path
+from ..formats.opensense import common_time_base, write_sto
+from ..posture import fuse_vqf, integrate_gyro
+from ..profile import calibration_from_profile, read_profile
+from ..recording import load_recording
+
+SEGMENT_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+#: The header rate is written as DataRate when it agrees with the samples to this fraction.
+RATE_AGREEMENT = 0.01
+
+
+def register(commands) -> None:
+    p = commands.add_parser(
+        "import", help="vendor exports (Xsens MT Manager, delimited text) to recordings",
+        description="Convert lab exports to the recording contract. --from xsens: MT Manager "
+                    "ASCII exports, one file or a take (<take>-000_<DeviceId>.txt, one per "
+                    "sensor) into a folder of <DeviceId>.csv. --from columns: comma, "
+                    "semicolon or tab separated text with a column map.")
+    p.add_argument("files", nargs="+", type=Path, metavar="FILE")
+    p.add_argument("--from", dest="source_format", required=True, choices=IMPORT_FORMATS)
+    p.add_argument("--map", metavar="MAP",
+                   help="columns only: time=t:ms,gyr=gx,gy,gz:deg/s,acc=ax,ay,az:g,"
+                        "mag=mx,my,mz:uT, or a JSON mapping file")
+    p.add_argument("--delimiter", metavar="SEP",
+                   help="columns only: comma, semicolon or tab (default: from the header)")
+    p.add_argument("--segment", action="append", default=[], metavar="[UNIT=]SEGMENT",
+                   help="body segment (# segment:, OpenSense's <segment>_imu); UNIT=SEGMENT "
+                        "for one unit of several (repeat)")
+    p.add_argument("--athlete-id", help="written as # athlete_id: in every recording")
+    p.add_argument("-o", "--output", type=Path, required=True, metavar="OUT",
+                   help="a .csv/.csv.gz file (one input) or a folder")
+    p.set_defaults(run=run_import)
+
+
+def run_import(args) -> int:
+    _check_import_options(args)
+    to_file = len(args.files) == 1 and is_recording_path(args.output)
+    if len(args.files) > 1 and is_recording_path(args.output):
+        raise InputError(f"{len(args.files)} files go to a folder, one recording each: give "
+                         f"-o a folder, not {args.output}")
+    (check_output_file if to_file else check_output_folder)(args.output)
+    results = _read_inputs(args)
+    _apply_subject(results, args.segment, args.athlete_id)
+    outputs = [args.output] if to_file else _output_names(results, args.output)
+    if not to_file:
+        args.output.mkdir(exist_ok=True)
+    for result, output in zip(results, outputs):
+        result.recording.save(output)
+        print(f"{result.source.name} -> {output}: {result.describe()}")
+    return 0
+
+
+def _check_import_options(args) -> None:
+    if args.source_format == "columns" and not args.map:
+        raise InputError("--from columns needs --map (which columns are time, gyr, acc, mag "
+                         "and their units), e.g. --map time=t:ms,gyr=gx,gy,gz:deg/s,"
+                         "acc=ax,ay,az:g,mag=mx,my,mz:uT")
+    if args.source_format == "xsens" and (args.map or args.delimiter):
+        raise InputError("--map and --delimiter are for --from columns; MT Manager exports "
+                         "name their own columns")
+
+
+def _read_inputs(args):
+    if args.source_format == "xsens":
+        return read_xsens(args.files)
+    from ..formats.columns import delimiter_from
+
+    column_map = parse_column_map(args.map)
+    delimiter = delimiter_from(args.delimiter) if args.delimiter else None
+    return [read_columns(path, column_map, delimiter) for path in args.files]
+
+
+def _apply_subject(results, segments: list[str], athlete_id: str | None) -> None:
+    by_unit, single = _segment_map(segments, len(results))
+    known = {r.recording.meta.get("unit_id") or r.source.name.split(".")[0]: r for r in results}
+    unknown = sorted(set(by_unit) - set(known))
+    if unknown:
+        raise InputError(f"--segment names unit {', '.join(unknown)}, not among the inputs "
+                         f"({', '.join(sorted(known))})")
+    for unit, result in known.items():
+        segment = single or by_unit.get(unit)
+        if segment:
+            result.recording.meta["segment"] = segment
+        if athlete_id:
+            result.recording.meta["athlete_id"] = athlete_id
+
+
+def _segment_map(segments: list[str], inputs: int) -> tuple[dict[str, str], str | None]:
+    by_unit, single = {}, None
+    for item in segments:
+        unit, sep, segment = item.rpartition("=")
+        if not SEGMENT_NAME.match(segment):
+            raise InputError(f"--segment '{item}': a segment is one word of letters, digits "
+                             "and '_' (e.g. pelvis, tibia_r)")
+        if sep:
+            by_unit[unit.strip()] = segment
+        elif inputs > 1 or single:
+            raise InputError(f"--segment {item} without a unit, but there are {inputs} "
+                             "inputs: write UNIT=SEGMENT for each (e.g. 00B421AF=pelvis)")
+        else:
+            single = segment
+    return by_unit, single
+
+
+def _output_names(results, folder: Path) -> list[Path]:
+    names = []
+    for result in results:
+        stem = result.recording.meta.get("unit_id") or result.source.name.split(".")[0]
+        names.append(folder / (re.sub(r"[^A-Za-z0-9_.-]", "_", stem) + ".csv"))
+    repeated = sorted({n.name for n in names if names.count(n) > 1})
+    if repeated:
+        raise InputError(f"two inputs would both be written to {', '.join(repeated)} (the same "
+                         "unit id twice?): import them into different folders")
+    return names
+
+
+# -- posture --format opensense ------------------------------------------------------------
+
+def single_posture_inputs(args) -> tuple[Path, Path | None]:
+    """The one recording and at most one profile of ``posture --format csv``."""
+    if len(args.recording) > 1:
+        raise InputError(f"{len(args.recording)} recordings: a posture CSV holds one; write "
+                         "them into one OpenSense file with --format opensense -o TAKE.sto")
+    if len(args.profile or []) > 1:
+        raise InputError("one recording takes one --profile")
+    return args.recording[0], (args.profile or [None])[0]
+
+
+def run_posture_opensense(args) -> int:
+    if args.gyro_only and (args.profile or args.no_mag):
+        raise InputError("--gyro-only uses no magnetometer: drop --profile and --no-mag")
+    if args.profile and args.no_mag:
+        raise InputError("--profile calibrates the magnetometer that --no-mag switches off: "
+                         "drop one of them")
+    check_output_file(args.output)
+    recordings = [load_recording(path) for path in args.recording]
+    calibrations = pair_profiles(recordings, list(args.profile or []))
+    names, notes = column_names(recordings)
+    series = []
+    for recording, calibration in zip(recordings, calibrations):
+        estimate = (integrate_gyro(recording) if args.gyro_only else
+                    fuse_vqf(recording, calibration, use_mag=not args.no_mag,
+                             mag_rejection=args.mag_rejection, variant=args.variant))
+        series.append((estimate.time, estimate.quat))
+    time, quats = common_time_base(series, names)
+    rate = _data_rate(recordings[0], time)
+    write_sto(args.output, time, dict(zip(names, quats)), rate)
+    for note in notes:
+        print(f"note: {note}")
+    print(f"wrote {len(time)} rows x {len(names)} sensors ({', '.join(names)}) to "
+          f"{args.output} ({estimate.describe()}); world frame ENU, z up: set the IMU "
+          "placer's sensor_to_opensim_rotations to -1.5707963 0 0")
+    return 0
+
+
+def column_names(recordings) -> tuple[list[str], list[str]]:
+    """``<segment>_imu`` per recording (unit id or file stem without a segment), and notes."""
+    names, notes = [], []
+    for recording in recordings:
+        segment = recording.meta.get("segment")
+        if not segment:
+            fallback = recording.meta.get("unit_id") or recording.name.split(".")[0]
+            segment = re.sub(r"[^A-Za-z0-9_.-]", "_", fallback)
+            notes.append(f"{recording.name} has no '# segment:' line: its column is "
+                         f"{segment}_imu; rename it after the model body (or import with "
+                         "--segment) for the IMU placer to find it")
+        names.append(f"{segment}_imu")
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise InputError(f"two recordings would both be column {', '.join(repeated)}: each "
+                         "unit needs its own segment (# segment: line, or import --segment)")
+    return names, notes
+
+
+def pair_profiles(recordings, profile_paths: list[Path]) -> list:
+    """One calibration (or None: raw magnetometer) per recording."""
+    if not profile_paths:
+        return [None] * len(recordings)
+    profiles = _profiles(profile_paths)
+    if len(profiles) != len(recordings):
+        raise InputError(f"{len(profiles)} profiles for {len(recordings)} recordings: give one "
+                         "--profile per recording (or a set.json), or none")
+    units = [r.meta.get("unit_id") for r in recordings]
+    by_unit = {unit: cal for unit, cal, _ in profiles}
+    if all(units) and len(set(units)) == len(units) and all(u for u, _, _ in profiles):
+        missing = [f"{path} (unit {unit})" for unit, _, path in profiles if unit not in units]
+        if missing:
+            raise InputError(f"profile {missing[0]} matches no recording (units "
+                             f"{', '.join(units)}): calibrate that unit or drop the profile")
+        return [by_unit[unit] for unit in units]
+    return [cal for _, cal, _ in profiles]
+
+
+def _profiles(paths: list[Path]) -> list[tuple[str | None, object, Path]]:
+    """(unit id, calibration, path) per profile; a lone set.json expands to its profiles."""
+    if len(paths) == 1 and _is_profile_set(paths[0]):
+        return _set_profiles(paths[0])
+    out = []
+    for path in paths:
+        doc = read_profile(path)
+        out.append(((doc.get("sensor") or {}).get("unit_id") or None,
+                    calibration_from_profile(doc), path))
+    return out
+
+
+def _is_profile_set(path: Path) -> bool:
+    try:
+        return json.loads(path.read_text(encoding="utf-8")).get("format") == "magcal-profile-set"
+    except (OSError, ValueError, AttributeError, UnicodeDecodeError):
+        return False  # read_profile gives the message
+
+
+def _set_profiles(path: Path) -> list[tuple[str | None, object, Path]]:
+    entries = json.loads(path.read_text(encoding="utf-8")).get("profiles") or []
+    out = []
+    for entry in entries:
+        if not entry.get("profile"):
+            raise InputError(f"{path}: unit {entry.get('unit_id')} was refused "
+                             f"({entry.get('refused')}): recalibrate it or pass the other "
+                             "profiles one by one")
+        profile = path.parent / entry["profile"]
+        doc = read_profile(profile)
+        unit = entry.get("unit_id") or (doc.get("sensor") or {}).get("unit_id")
+        out.append((unit, calibration_from_profile(doc), profile))
+    return out
+
+
+def _data_rate(recording, time) -> float:
+    measured = 1.0 / float(np.median(np.diff(time))) if len(time) > 1 else 0.0
+    try:
+        nominal = float(recording.meta.get("rate_hz", "nan"))
+    except ValueError:
+        nominal = float("nan")
+    return nominal if abs(nominal - measured) <= RATE_AGREEMENT * measured else measured

@@ -1,0 +1,133 @@
+"""What every importer shares: the import result, incomplete rows, and output paths.
+
+An importer turns a vendor file into a :class:`~magcal.recording.Recording` that the
+recording contract accepts (CONTRACTS.md section 2) and says what it had to do on the way
+(:class:`ImportResult`). Rows with a missing (NaN or empty) time, gyroscope, accelerometer or
+magnetometer cell are **dropped and counted** (``# incomplete_rows_dropped:``), because the
+contract requires finite sensor values; the remaining sampling must still pass the same
+regularity check that :func:`~magcal.recording.load_recording` applies, so an imported file
+always loads. Nothing is written before every input has been read.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..recording import Recording, check_regular_sampling
+
+RECORDING_SUFFIXES = (".csv", ".csv.gz")
+
+
+@dataclass
+class ImportResult:
+    """One imported recording and what happened to the source on the way."""
+
+    source: Path
+    recording: Recording
+    dropped_samples: int | None = None  # counter gaps: samples the unit sent that never arrived
+    incomplete_rows: int = 0            # rows dropped for a missing sensor value
+    notes: list[str] = field(default_factory=list)
+
+    def describe(self) -> str:
+        rec = self.recording
+        parts = [f"{len(rec)} samples, {rec.duration:.2f} s at {rec.rate_hz:.4g} Hz"]
+        if self.dropped_samples is not None:
+            parts.append(f"{self.dropped_samples} dropped (counter gaps)")
+        parts.append(f"{self.incomplete_rows} incomplete rows removed")
+        return ", ".join(parts) + "".join(f"; {note}" for note in self.notes)
+
+
+def clean_meta(meta: dict) -> dict[str, str]:
+    """Metadata values on one line each (a ``# key: value`` line cannot hold a newline)."""
+    return {str(k).strip(): " ".join(str(v).split()) for k, v in meta.items()
+            if v is not None and str(v).strip()}
+
+
+def finite_rows(blocks: list[np.ndarray]) -> np.ndarray:
+    """Mask of the rows where every block (N,) or (N, k) is finite."""
+    mask = np.ones(len(blocks[0]), dtype=bool)
+    for block in blocks:
+        values = np.asarray(block, dtype=float).reshape(len(block), -1)
+        mask &= np.isfinite(values).all(axis=1)
+    return mask
+
+
+def checked_recording(recording: Recording, name: str, dropped_rows: int,
+                      lines: np.ndarray) -> Recording:
+    """Refuse what :func:`load_recording` would refuse, with the import's own wording.
+
+    ``lines`` holds the source file's line number of every remaining row.
+    """
+    if len(recording) < 2:
+        raise InputError(f"{name}: {len(recording)} complete samples remain after removing "
+                         f"{dropped_rows} rows with missing values: nothing to import")
+    steps = np.diff(recording.time)
+    if (steps <= 0).any():
+        row = int(np.argmax(steps <= 0)) + 1
+        raise InputError(f"{name}, line {lines[row]}: time does not increase "
+                         f"({recording.time[row - 1]:.6g} s then {recording.time[row]:.6g} s): "
+                         "repeated or unsorted samples; export the file again or sort it")
+    try:
+        check_regular_sampling(recording.time, name)
+    except InputError as exc:
+        hint = f" ({dropped_rows} incomplete rows were removed)" if dropped_rows else ""
+        raise InputError(f"{exc}{hint}") from None
+    return recording
+
+
+def numeric_table(rows: list[tuple[int, list[str]]], indices: list[int], name: str,
+                  decimal_comma: bool = False) -> np.ndarray:
+    """The cells ``indices`` of each ``(line number, cells)`` row as floats.
+
+    Empty and missing cells (a short row) become NaN, as do ``NaN`` cells; anything else that
+    is not a number is refused, naming the line and the column.
+    """
+    table = np.full((len(rows), len(indices)), np.nan)
+    for r, (number, cells) in enumerate(rows):
+        for c, index in enumerate(indices):
+            cell = cells[index].strip() if index < len(cells) else ""
+            if not cell:
+                continue
+            try:
+                table[r, c] = float(cell.replace(",", ".") if decimal_comma else cell)
+            except ValueError:
+                raise InputError(f"{name}, line {number}, column {index + 1}: '{cell}' is not "
+                                 "a number") from None
+    return table
+
+
+def is_recording_path(path: Path) -> bool:
+    return path.name.lower().endswith(RECORDING_SUFFIXES)
+
+
+def check_output_file(path: Path) -> None:
+    """An output file that cannot be written is bad input, found before any work starts."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"output {path} is a folder: name a file")
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise InputError(f"cannot write {path}: folder {folder} does not exist; create it first")
+    if not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise InputError(f"cannot write {path}: permission denied; choose a writable path")
+
+
+def check_output_folder(path: Path) -> None:
+    """A folder output: existing and writable, or creatable (its parent exists)."""
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise InputError(f"output {path} exists and is not a folder: name a folder "
+                             "for several recordings")
+        if not os.access(path, os.W_OK):
+            raise InputError(f"cannot write into {path}: permission denied")
+        return
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise InputError(f"cannot create output folder {path}: {parent} does not exist or "
+                         "is not writable")
