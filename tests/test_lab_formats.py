@@ -270,7 +270,11 @@ def test_bad_column_map_is_one_line(sim, tmp_path, capsys, column_map, message):
 def test_unwritable_output_refused_before_reading(tmp_path, capsys):
     status, _, err = run(capsys, "import", tmp_path / "does-not-exist.txt", "--from", "xsens",
                          "-o", tmp_path / "no" / "such" / "out.csv")
-    assert status == 2 and "no" in err and "does-not-exist" not in err
+    assert status == 2 and "cannot write" in err and "does-not-exist" not in err
+    status, _, err = run(capsys, "import", tmp_path / "a.txt", tmp_path / "b.txt", "--from",
+                         "xsens", "-o", tmp_path / "no" / "folder")
+    assert status == 2 and "cannot create output folder" in err
+    assert not (tmp_path / "no").exists()
 
 
 # -- posture --format opensense --------------------------------------------------------------
@@ -304,7 +308,7 @@ def test_one_recording_sto_holds_the_posture_quaternions(sim, tmp_path, capsys):
 
 @pytest.fixture
 def take(tmp_path, capsys):
-    """Three units of one MT Manager take; the second starts 5 packets late."""
+    """Three units of one MT Manager take; the first file starts 5 packets late."""
     units = {"00B421AF": "pelvis", "00B421E6": "femur_r", "00B42201": "tibia_r"}
     files = []
     for seed, (device, _) in enumerate(units.items()):
@@ -312,7 +316,7 @@ def take(tmp_path, capsys):
               str(seed + 10)])
         rec = load_recording(tmp_path / f"u{seed}.csv")
         files.append(write_mt_export(tmp_path / f"walk-000_{device}.txt", rec,
-                                     comments=new_header(device), start=5 if seed == 1 else 0))
+                                     comments=new_header(device), start=5 if seed == 0 else 0))
     capsys.readouterr()
     return files, units
 
@@ -330,9 +334,9 @@ def test_take_import_then_sto_in_two_commands(take, tmp_path, capsys):
 
     _, time, columns = read_sto(tmp_path / "walk.sto")
     assert list(columns) == ["pelvis_imu", "femur_r_imu", "tibia_r_imu"]
-    # The late unit shares the take's clock: its first sample is 5 packets (0.05 s) in,
-    # so the common time base starts there and runs to the shortest end.
-    assert load_recording(recordings[1]).time[0] == pytest.approx(0.05)
+    # The late unit shares the take's clock: its first sample is 5 packets (0.05 s) after
+    # the others', so the common time base starts there and runs to the shortest end.
+    assert [load_recording(r).time[0] for r in recordings] == pytest.approx([0.05, 0, 0])
     assert time[0] == pytest.approx(0.05) and time[-1] == pytest.approx(11.99)
     for path, name in zip(recordings, columns):
         csv_time, csv_quat = posture_csv(capsys, tmp_path, path)
