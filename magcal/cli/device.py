@@ -1,17 +1,27 @@
-"""``magcal ports``, ``magcal record`` and ``magcal emulate``: the sensor-unit connection."""
+"""``magcal ports``, ``magcal record`` and ``magcal emulate``: the sensor-unit connection.
+
+Several units: ``magcal record --port P1 --port P2 ... -o DIR`` runs one reader thread per
+port (each decodes and streams its own file; measured in benchmarks/bench_device.py) and
+names each recording after the unit's id, as the unit says it in the stream or as
+``--unit-id`` gives it (one per ``--port``, in order), else after the port.
+``magcal emulate --units N`` serves N simulated units (seeds S..S+N-1) side by side.
+"""
 
 from __future__ import annotations
 
 import queue
+import re
 import signal
 import sys
+import tempfile
 import threading
-from pathlib import Path
+import time
+from pathlib import Path, PurePath
 
-from ..device.acquisition import Acquisition, AcquisitionStats
-from ..device.emulator import EmulatedUnit
+from ..device.acquisition import Acquisition, AcquisitionStats, DeviceEvent
+from ..device.emulator import TRANSPORTS, EmulatedUnit
 from ..device.protocols import PROTOCOLS
-from ..device.writer import meta_path_for
+from ..device.writer import check_writable, meta_path_for
 from ..errors import InputError
 from ..sensors import load_sensor
 
@@ -28,7 +38,12 @@ def register(commands) -> None:
     ports.set_defaults(run=run_ports)
 
     record = commands.add_parser("record", help="record from a sensor unit to a recording CSV")
-    record.add_argument("--port", required=True, help="device path or pyserial URL")
+    record.add_argument("--port", required=True, action="append",
+                        help="device path or pyserial URL; repeat it to record several units "
+                        "at once (then -o is a folder)")
+    record.add_argument("--unit-id", action="append",
+                        help="the unit's id for the recording's metadata (default: what the "
+                        "unit says in the stream, if it does); one per --port, in order")
     record.add_argument("--protocol", choices=PROTOCOLS,
                         help="wire protocol (default: the sensor description's)")
     record.add_argument("--sensor", help="sensor description id or JSON path "
@@ -38,10 +53,13 @@ def register(commands) -> None:
     record.add_argument("--rate", type=float, help="nominal rate in Hz, stamps text protocols "
                         "(default: the sensor description's)")
     record.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
-    record.add_argument("-o", "--output", required=True, type=Path, help="recording CSV to write")
+    record.add_argument("-o", "--output", required=True, type=Path,
+                        help="recording CSV to write; with several ports (or an existing "
+                        "folder) the folder for one <unit_id>.csv per unit")
     record.set_defaults(run=run_record)
 
-    emulate = commands.add_parser("emulate", help="a simulated sensor unit on a pseudo-terminal")
+    emulate = commands.add_parser("emulate", help="simulated sensor units on pseudo-terminals "
+                                  "(or loopback sockets)")
     emulate.add_argument("--protocol", choices=PROTOCOLS, default="binary-v1")
     emulate.add_argument("--sensor", help="sensor description (default: the protocol's)")
     emulate.add_argument("--rate", type=float, help="samples per second (default: the sensor's)")
@@ -54,7 +72,21 @@ def register(commands) -> None:
                          help="fraction of frames corrupted (bad CRC; broken text line)")
     emulate.add_argument("--unplug-after", type=float,
                          help="close the port mid-frame after this many seconds")
-    emulate.add_argument("--seed", type=int, default=0, help="simulation and fault seed")
+    emulate.add_argument("--seed", type=int, default=0,
+                         help="the unit: its calibration, mounting and motion timing (0: the "
+                         "paper's unit), noise and faults")
+    emulate.add_argument("--unit-id", help="the id the unit sends in its stream "
+                         "(default SIM-<seed>, e.g. SIM-0003)")
+    emulate.add_argument("--units", type=int, default=1,
+                         help="serve this many units side by side, seeds SEED, SEED+1, ... "
+                         "(one port per line on stdout)")
+    emulate.add_argument("--transport", choices=TRANSPORTS,
+                         help="pty (default where available) or socket "
+                         "(socket://127.0.0.1:PORT; the default on Windows)")
+    emulate.add_argument("--tcp-port", type=int, default=0,
+                         help="socket transport: the first unit's TCP port (default: free ports)")
+    emulate.add_argument("--truth", type=Path, help="write the unit's calibration truth (JSON) "
+                         "here; several units: one file each, <stem>-<unit_id>.json")
     emulate.set_defaults(run=run_emulate)
 
 
@@ -75,23 +107,43 @@ def run_record(args) -> int:
         raise InputError(f"give --protocol (one of {', '.join(PROTOCOLS)}) or --sensor")
     if args.seconds is not None and args.seconds <= 0:
         raise InputError(f"--seconds {args.seconds} is not positive: give the duration to record")
+    unit_ids = _unit_ids(args.unit_id, len(args.port))
     _interrupt_on_sigterm()
-    acq = Acquisition(args.port, args.protocol, sensor, rate_hz=args.rate, baudrate=args.baud)
-    writer = acq.record_to(args.output)  # before start: the recording has every sample
-    try:
-        acq.start()
-    except InputError:
-        writer.discard()
-        raise
+    if len(args.port) > 1 or args.output.is_dir():
+        return _record_many(args, sensor, unit_ids)
+    return _record_one(args, sensor, unit_ids[0])
+
+
+def _unit_ids(given: list[str] | None, ports: int) -> list[str | None]:
+    if not given:
+        return [None] * ports
+    if len(given) != ports:
+        raise InputError(f"{len(given)} --unit-id for {ports} --port: give one per port, in the "
+                         "same order, or none (the units' own ids)")
+    return list(given)
+
+
+def _acquisition(args, sensor, port: str) -> Acquisition:
+    return Acquisition(port, args.protocol, sensor, rate_hz=args.rate, baudrate=args.baud)
+
+
+def _record_one(args, sensor, unit_id: str | None) -> int:
+    port = args.port[0]
+    acq = _acquisition(args, sensor, port)
+    check_writable(args.output)
+    # Before start: the recording has every sample; its header waits for the unit's id.
+    acq.record_identified(lambda info: args.output, {"unit_id": unit_id} if unit_id else None)
+    acq.start()
     try:
         disconnect = _watch(acq, args.seconds)
     finally:
         acq.stop()
     stats = acq.stats
     if not stats.samples:
-        writer.discard()
-        raise InputError(f"no valid {acq.protocol} samples from {args.port} ({stats.bytes} bytes "
+        acq.discard_recording()
+        raise InputError(f"no valid {acq.protocol} samples from {port} ({stats.bytes} bytes "
                          "received): check --protocol, --baud and that the unit is streaming")
+    _report_errors(acq)
     print(_summary(stats, args.output))
     if disconnect:
         print(f"magcal record: {disconnect.message}; the recording up to then is in "
@@ -126,6 +178,177 @@ def _watch(acq: Acquisition, seconds: float | None):
     return None
 
 
+def _record_many(args, sensor, unit_ids: list[str | None]) -> int:
+    """One reader thread and one streamed recording per port; see the module docstring."""
+    folder = _output_folder(args.output)
+    names = RecordingNames(folder)
+    units = []
+    for port, unit_id in zip(args.port, unit_ids):
+        acq = _acquisition(args, sensor, port)
+        acq.record_identified(lambda info, p=port, u=unit_id: names.claim(u or info.get(
+            "unit_id"), p), {"unit_id": unit_id} if unit_id else None)
+        units.append(acq)
+    _start_all(units)
+    try:
+        ended = _watch_many(units, args.seconds)
+    finally:
+        for acq in units:
+            acq.stop()
+    return _report_many(units, ended, args.seconds)
+
+
+def _output_folder(folder: Path) -> Path:
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"-o {folder} is a file: with several --port give a folder, one "
+                         "recording per unit goes there")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=folder).close()
+    except OSError as exc:
+        raise InputError(f"cannot write in {folder} ({exc.strerror or exc}): choose a "
+                         "writable folder") from None
+    return folder
+
+
+def _start_all(units: list[Acquisition]) -> None:
+    """Open every port, or none: a port that cannot be opened stops the others unrecorded."""
+    for index, acq in enumerate(units):
+        try:
+            acq.start()
+        except InputError:
+            for started in units[:index]:
+                started.stop()
+                started.discard_recording()
+            raise
+
+
+class RecordingNames:
+    """``<unit_id>.csv`` (or the port's name) in a folder, each name given once (thread-safe:
+    the reader threads ask when their unit has identified itself)."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        self._taken: set[str] = set()
+        self._lock = threading.Lock()
+
+    def claim(self, unit_id: str | None, port: str) -> Path:
+        base = safe_name(unit_id) if unit_id else port_name(port)
+        with self._lock:
+            name, k = base, 2
+            while name.lower() in self._taken:
+                name, k = f"{base}-{k}", k + 1
+            self._taken.add(name.lower())
+        return self.folder / f"{name}.csv"
+
+
+def safe_name(text: str) -> str:
+    """A file name from a unit id or port: letters, digits, ``.``, ``_``, ``-``."""
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-.") or "unit"
+
+
+def port_name(port: str) -> str:
+    """``/dev/ttyUSB0`` -> ``ttyUSB0``, ``/dev/pts/3`` -> ``pts-3``, ``COM3`` -> ``COM3``,
+    ``socket://127.0.0.1:5000`` -> ``socket-127.0.0.1-5000``."""
+    if "://" in port:
+        return safe_name(port)
+    parts = PurePath(port).parts
+    return safe_name("-".join(parts[2:]) if parts[:2] == ("/", "dev") else PurePath(port).name)
+
+
+def _watch_many(units: list[Acquisition], seconds: float | None) -> dict[int, DeviceEvent]:
+    """Progress until the time is up, Ctrl-C, or every unit has stopped; the disconnects."""
+    ended: dict[int, DeviceEvent] = {}
+    start, next_progress, warned = time.monotonic(), 0.0, False
+    try:
+        while True:
+            _collect_events(units, ended)
+            elapsed = time.monotonic() - start
+            if elapsed >= next_progress:
+                print(f"\r{_progress_many(units, elapsed, ended)}", end="", file=sys.stderr,
+                      flush=True)
+                next_progress = elapsed + PROGRESS_INTERVAL_S
+            if (seconds and elapsed >= seconds) or not any(a.running for a in units):
+                break
+            if not warned and elapsed > NO_DATA_WARNING_S:
+                warned = _warn_silent(units)
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        pass
+    _collect_events(units, ended)
+    print(file=sys.stderr)
+    return ended
+
+
+def _collect_events(units: list[Acquisition], ended: dict[int, DeviceEvent]) -> None:
+    for index, acq in enumerate(units):
+        while not acq.events.empty():
+            event = acq.events.get_nowait()
+            if event.kind == "disconnected":
+                ended[index] = event
+                print(f"\nmagcal record: {_unit_label(acq)} disconnected ({event.cause}): "
+                      "check its cable and power; the other units go on", file=sys.stderr)
+            elif event.kind == "error":
+                print(f"\nmagcal record: {_unit_label(acq)}: {event.message}", file=sys.stderr)
+
+
+def _warn_silent(units: list[Acquisition]) -> bool:
+    silent = [acq.port for acq in units if not acq.stats.samples]
+    if silent:
+        print(f"\nno valid samples yet from {', '.join(silent)}: are these units streaming "
+              f"{units[0].protocol}?", file=sys.stderr)
+    return True
+
+
+def _unit_label(acq: Acquisition) -> str:
+    unit_id = acq.device_info.get("unit_id")
+    return f"unit {unit_id} on {acq.port}" if unit_id else f"unit on {acq.port}"
+
+
+def _progress_many(units: list[Acquisition], elapsed: float, ended: dict) -> str:
+    stats = [acq.stats for acq in units]
+    return (f"{elapsed:7.1f} s  {len(units)} units ({len(units) - len(ended)} streaming)  "
+            f"{sum(s.samples for s in stats):9d} samples  gaps {sum(s.dropped for s in stats)}  "
+            f"CRC errors {sum(s.crc_errors for s in stats)}  "
+            f"malformed {sum(s.malformed for s in stats)}")
+
+
+def _report_many(units: list[Acquisition], ended: dict[int, DeviceEvent],
+                 seconds: float | None) -> int:
+    """One line per unit; exit 2 if none recorded, 1 if one stopped early or recorded
+    nothing (with --seconds: any disconnect; without: some units but not all), else 0."""
+    silent = []
+    for index, acq in enumerate(units):
+        stats, writer = acq.stats, acq.last_writer
+        if not stats.samples or writer is None:
+            acq.discard_recording()
+            silent.append(index)
+            print(f"magcal record: no valid {acq.protocol} samples from {acq.port} "
+                  f"({stats.bytes} bytes received): no recording for it; check --protocol, "
+                  "--baud and that the unit is streaming", file=sys.stderr)
+            continue
+        _report_errors(acq)
+        print(_summary(stats, writer.path))
+        if index in ended:
+            print(f"magcal record: {_unit_label(acq)} stopped after {writer.last_time:.1f} s of "
+                  f"samples: {ended[index].cause or 'disconnected'}; its recording up to then "
+                  f"is in {writer.path}", file=sys.stderr)
+    if len(silent) == len(units):
+        raise InputError(f"no valid samples from any of {', '.join(a.port for a in units)}: "
+                         "check --protocol, --baud and that the units are streaming")
+    short = set(ended) | set(silent)
+    if short and (seconds or len(short) < len(units)):
+        return 1
+    return 0
+
+
+def _report_errors(acq: Acquisition) -> None:
+    """Error events the watch did not show (e.g. a recording that could not be opened)."""
+    while not acq.events.empty():
+        event = acq.events.get_nowait()
+        if event.kind == "error":
+            print(f"magcal record: {event.message}", file=sys.stderr)
+
+
 def _progress(stats: AcquisitionStats) -> str:
     return (f"{stats.elapsed_s:7.1f} s  {stats.samples:8d} samples  {stats.rate_hz:7.1f} Hz  "
             f"gaps {stats.dropped}  CRC errors {stats.crc_errors}  malformed {stats.malformed}")
@@ -139,29 +362,60 @@ def _summary(stats: AcquisitionStats, output: Path) -> str:
 
 
 def run_emulate(args) -> int:
-    sensor = load_sensor(args.sensor) if args.sensor else None
-    unit = EmulatedUnit(args.protocol, args.rate, sensor, seconds=args.seconds,
-                        garbage=args.garbage, drop=args.drop, bad_crc=args.bad_crc,
-                        unplug_after=args.unplug_after, seed=args.seed, link=args.link)
+    units = _emulated_units(args)
     _interrupt_on_sigterm()
-    unit.start()
-    print(unit.port, flush=True)
-    print(f"magcal emulate: streaming {unit.protocol} at {unit.rate_hz:g} Hz "
-          f"({unit.sensor.id}) on {unit.port}; record it with\n"
-          f"  magcal record --port {unit.port} --protocol {unit.protocol} --seconds 60 "
-          "-o rec.csv\nCtrl-C stops.", file=sys.stderr, flush=True)
     try:
-        while not unit.wait(0.5):
+        for unit in units:
+            unit.start()
+            print(unit.port, flush=True)
+        _save_truths(units, args.truth)
+        ports = " ".join(f"--port {u.port}" for u in units)
+        target = "rec.csv" if len(units) == 1 else "recordings/"
+        print(f"magcal emulate: streaming {units[0].protocol} at {units[0].rate_hz:g} Hz "
+              f"({units[0].sensor.id}) over {units[0].transport}: "
+              + ", ".join(f"{u.unit_id or 'unit'} on {u.port}" for u in units)
+              + f"; record with\n  magcal record {ports} --protocol {units[0].protocol} "
+              f"--seconds 60 -o {target}\nCtrl-C stops.", file=sys.stderr, flush=True)
+        while not all(unit.wait(0.5 / len(units)) for unit in units):
             pass
     except KeyboardInterrupt:
         pass
     finally:
-        unit.stop()
-    s = unit.stats
-    print(f"magcal emulate: sent {s.sent} frames ({s.corrupted} corrupted), dropped {s.dropped}, "
-          f"{s.garbage_bursts} garbage bursts, {s.lost_bytes} bytes lost (nobody reading)",
-          file=sys.stderr)
+        for unit in units:
+            unit.stop()
+    for unit in units:
+        s = unit.stats
+        print(f"magcal emulate: {unit.unit_id or unit.port}: sent {s.sent} frames "
+              f"({s.corrupted} corrupted), dropped {s.dropped}, {s.garbage_bursts} garbage "
+              f"bursts, {s.lost_bytes} bytes lost (nobody reading)", file=sys.stderr)
     return 0
+
+
+def _emulated_units(args) -> list[EmulatedUnit]:
+    if args.units < 1:
+        raise InputError(f"--units {args.units}: give at least 1")
+    sensor = load_sensor(args.sensor) if args.sensor else None
+    units = []
+    for k in range(args.units):
+        suffix = f"-{k + 1}" if args.units > 1 else ""
+        unit_id = args.unit_id + suffix if args.unit_id else None
+        link = args.link.with_name(args.link.name + suffix) if args.link else None
+        tcp_port = args.tcp_port + k if args.tcp_port else 0
+        units.append(EmulatedUnit(
+            args.protocol, args.rate, sensor, seconds=args.seconds, garbage=args.garbage,
+            drop=args.drop, bad_crc=args.bad_crc, unplug_after=args.unplug_after,
+            seed=args.seed + k, link=link, unit_id=unit_id, transport=args.transport,
+            tcp_port=tcp_port))
+    return units
+
+
+def _save_truths(units: list[EmulatedUnit], path: Path | None) -> None:
+    if not path:
+        return
+    for unit in units:
+        target = path if len(units) == 1 else path.with_name(
+            f"{path.stem}-{safe_name(unit.unit_id or str(unit.seed))}{path.suffix}")
+        unit.truth.save(target)
 
 
 def _interrupt_on_sigterm() -> None:

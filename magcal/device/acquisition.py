@@ -297,6 +297,13 @@ class Acquisition:
         if writer:
             writer.close(self.stats.as_dict(), "stopped")
 
+    def discard_recording(self) -> None:
+        """Drop the recording: held samples, and the file if one was opened."""
+        with self._lock:
+            writer, self._writer, self._pending = self._writer, None, None
+        if writer:
+            writer.discard()
+
     @property
     def device_info(self) -> dict[str, str]:
         """What the unit said about itself so far (e.g. ``{"unit_id": "SIM-0003"}``)."""
@@ -394,7 +401,7 @@ class Acquisition:
         with self._lock:
             self._open_pending()
             writer = self._writer
-            if not writer:
+            if not (writer and writer.flush_due):
                 return
             try:
                 writer.tick(self.stats.as_dict())

@@ -28,6 +28,26 @@ FLUSH_INTERVAL_S = 0.5
 _FORMAT = ["%.6f"] + ["%.10g"] * 9  # time to the microsecond, sensors at full precision
 
 
+def check_writable(path: str | Path) -> None:
+    """InputError unless a recording can be streamed to ``path`` (leaves no file behind)."""
+    path = Path(path)
+    _refuse_gzip(path)
+    existed = path.exists()
+    try:
+        open(path, "ab").close()
+    except OSError as exc:
+        raise InputError(f"cannot write {path} ({exc.strerror or exc}): "
+                         "choose a writable output path") from None
+    if not existed:
+        path.unlink()
+
+
+def _refuse_gzip(path: Path) -> None:
+    if path.suffix == ".gz":
+        raise InputError(f"{path}: recordings are streamed as plain CSV; record to "
+                         f"{path.with_suffix('')} and compress it afterwards")
+
+
 def meta_path_for(path: str | Path) -> Path:
     path = Path(path)
     return path.with_name(path.name + ".meta.json")
@@ -42,9 +62,7 @@ class RecordingWriter:
     def __init__(self, path: str | Path, meta: dict[str, object],
                  flush_interval_s: float = FLUSH_INTERVAL_S):
         self.path = Path(path)
-        if self.path.suffix == ".gz":
-            raise InputError(f"{self.path}: recordings are streamed as plain CSV; record to "
-                             f"{self.path.with_suffix('')} and compress it afterwards")
+        _refuse_gzip(self.path)
         self.meta_path = meta_path_for(self.path)
         self.meta = {"source": "magcal record", "software": f"magcal {__version__}",
                      "started_utc": utc_now(), **meta}
@@ -74,6 +92,10 @@ class RecordingWriter:
             self.first_time = float(rows[0, 0])
         self.samples += len(rows)
         self.last_time = float(rows[-1, 0])
+
+    @property
+    def flush_due(self) -> bool:
+        return time.monotonic() - self._last_flush >= self.flush_interval_s
 
     def tick(self, status: dict) -> None:
         """Flush when the flush interval has passed; ``status`` goes into the side file."""
