@@ -116,8 +116,13 @@ class Truth:
                 "mag_lag_s": self.config.mag_lag_s, "field_world_enu": self.field_world.tolist(),
                 "seed": self.seed, "config": asdict(self.config)}
 
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=1) + "\n"
+
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n", encoding="utf-8")
+        from .outputs import write_atomic
+
+        write_atomic(Path(path), self.to_json())
 
 
 class Simulator:
@@ -212,3 +217,58 @@ class Simulator:
 def simulate(config: SimulationConfig | None = None, seed: int = 0) -> tuple[Recording, Truth]:
     sim = Simulator(config, seed)
     return sim.recording(), sim.truth
+
+
+# --- Perturbations of a recording (real or simulated): the "other worlds" of the robustness
+# benchmark and tests. Each returns a new recording; the input is left as it is.
+
+def cut(recording: Recording, start_s: float, length_s: float) -> Recording:
+    """``length_s`` seconds from ``start_s`` after the recording's first sample."""
+    t = recording.time - recording.time[0]
+    keep = np.flatnonzero((t >= start_s) & (t < start_s + length_s))
+    return recording.slice(int(keep[0]), int(keep[-1]) + 1)
+
+
+def decimate(recording: Recording, factor: int) -> Recording:
+    """Every ``factor``-th sample (a slower unit sampling the same motion)."""
+    s = np.s_[::factor]
+    opt = lambda a: None if a is None else a[s]
+    return Recording(recording.time[s], recording.gyr[s], recording.acc[s], recording.mag[s],
+                     opt(recording.ref_quat), opt(recording.ref_euler_deg),
+                     {k: v[s] for k, v in recording.extra.items()}, dict(recording.meta),
+                     recording.source)
+
+
+def _noise_level(signal: np.ndarray) -> np.ndarray:
+    """Per-axis white-noise 1-sigma from second differences (robust to the motion)."""
+    second = np.diff(signal, n=2, axis=0)
+    return 1.4826 * np.median(np.abs(second - np.median(second, axis=0)), axis=0) / np.sqrt(6)
+
+
+def add_still(recording: Recording, seconds: float, seed: int = 0) -> Recording:
+    """A still stretch before the motion: the first reading held, with the recording's noise."""
+    rng = np.random.default_rng(seed)
+    n = round(seconds / recording.sample_period)
+    still_time = recording.time[0] - recording.sample_period * np.arange(n, 0, -1)
+    held = {}
+    for name in ("gyr", "acc", "mag"):
+        values = getattr(recording, name)
+        level = values[0] * (name != "gyr")  # a still gyro reads zero (plus its noise)
+        held[name] = np.vstack([level + rng.normal(0, _noise_level(values), (n, 3)), values])
+    pad = lambda a: None if a is None else np.vstack([np.repeat(a[:1], n, axis=0), a])
+    return Recording(np.concatenate([still_time, recording.time]), held["gyr"], held["acc"],
+                     held["mag"], pad(recording.ref_quat), pad(recording.ref_euler_deg),
+                     meta=dict(recording.meta), source=recording.source)
+
+
+def add_disturbance(recording: Recording, start_s: float, length_s: float = 2.0,
+                    strength: float = 0.5, direction=(0.6, -0.48, 0.64)) -> Recording:
+    """A magnet-like field passing by: a fixed sensor-frame vector of ``strength`` times the
+    field's size, raised-cosine in time over ``length_s`` seconds from ``start_s``."""
+    t = recording.time - recording.time[0]
+    u = np.clip((t - start_s) / length_s, 0.0, 1.0)
+    bump = np.where((u > 0) & (u < 1), np.sin(np.pi * u) ** 2, 0.0)
+    field_size = np.median(np.linalg.norm(recording.mag - np.median(recording.mag, axis=0), axis=1))
+    out = recording.slice(0)
+    out.mag = recording.mag + strength * field_size * bump[:, None] * np.asarray(direction)
+    return out

@@ -1,11 +1,15 @@
 """Recovery of the simulator's truth by the paper's methods and the ellipsoid baseline."""
 
+import re
+
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from magcal.accuracy import direction_error_summary
 from magcal.calibration import calibrate
 from magcal.calibration.ellipsoid import fit_ellipsoid
+from magcal.calibration.excitation import check_excitation
 from magcal.calibration.kondo import KondoSettings, run_kondo
 from magcal.errors import CalibrationRefused, InputError
 from magcal.geometry import fibonacci_sphere, from_zyz_deg, zyz_deg
@@ -88,11 +92,54 @@ def test_degenerate_motion_is_refused(motion, cause):
         assert info.value.cause == cause
 
 
-def test_far_start_that_cannot_converge_is_refused(paper_sim):
-    short = paper_sim[0].slice(0, 600)  # 6 s: mostly the still period
-    with pytest.raises(CalibrationRefused):
-        calibrate(short, "2", init="nominal",
-                  settings=KondoSettings(max_passes=2, far_start_annealing=(1.0,)))
+def _named_history(message: str) -> tuple[str, list[float]]:
+    """The parameter a no-convergence refusal names and the values it shows."""
+    named = re.search(r"(G[xyz]|B[xyz]|alignment [xyz]) went ((?:-?[\d.]+, )+-?[\d.]+)", message)
+    assert named, message
+    return named.group(1), [float(v) for v in named.group(2).split(", ")]
+
+
+def test_far_start_that_cannot_settle_is_refused(paper_sim):
+    recording, truth, _ = paper_sim
+    check_excitation(recording)  # the motion is good: the refusal must come from the filter
+    tight = KondoSettings(max_passes=2, far_start_annealing=(100.0, 1.0))
+    with pytest.raises(CalibrationRefused) as info:
+        calibrate(recording, "2", init="nominal", settings=tight)
+    message = str(info.value)
+    assert info.value.cause == "no-convergence"
+    _, values = _named_history(message)
+    assert len(values) == 3 and "over passes 1-3" in message
+    # it really was still travelling: the shown values differ by more than 1 % of the field
+    assert np.ptp(values) > 0.01 * truth.sensitivity.mean()
+    assert "--init auto" in message and "--init nominal" not in message
+    assert "more than 2 passes" in message
+
+
+def test_auto_start_refusal_does_not_ask_for_auto(paper_sim):
+    recording, truth, _ = paper_sim
+    with pytest.raises(CalibrationRefused) as info:
+        calibrate(recording, "2", settings=KondoSettings(max_passes=1, min_passes=1))
+    message = str(info.value)
+    name, values = _named_history(message)
+    assert "--init auto" not in message and info.value.cause == "no-convergence"
+    # one pass moved the alignment from the start (identity) to about the truth's 1.3 deg
+    assert name == "alignment z" and values[0] == 0.0
+    true_rotvec = np.degrees(Rotation.from_matrix(truth.alignment).as_rotvec())
+    assert values[-1] == pytest.approx(true_rotvec[2], abs=0.1)
+
+
+def test_unsettled_but_determined_estimate_widens_its_uncertainty(paper_sim):
+    recording, truth, true_cal = paper_sim
+    never = KondoSettings(max_passes=3, converged_sigma=1e-6, converged_relative=0.0)
+    cal = calibrate(recording, "2", settings=never)  # never settles, but barely moves
+    assert cal.diagnostics["converged"] is False
+    assert calibrate(recording, "2").diagnostics["converged"] is True
+    assert direction_error_summary(cal, true_cal)["median_deg"] < 0.1
+    # the last passes' wander is added to the filter's own 1-sigma (its history's last row)
+    for key in ("sensitivity", "offset"):
+        reported, filtered = np.array(cal.uncertainty[key]), cal.history[f"{key}_sigma"][-1]
+        assert np.all(reported >= filtered * 0.999) and np.any(reported > filtered * 1.01)
+    assert np.all(np.abs(cal.offset - truth.offset) < 5 * np.array(cal.uncertainty["offset"]))
 
 
 def test_divergence_is_named(paper_sim):

@@ -33,6 +33,7 @@ DIVERGENCE = {
     kernel.NONPHYSICAL_GAIN: ("nonphysical-sensitivity", "a sensitivity became zero or negative"),
 }
 HISTORY_POINTS = 400  # per pass: enough for the GUI's convergence plot
+LONG_MOTION_S = 45.0  # a motion this long is not asked to be longer
 #: Parameter names in messages: sensitivity, offset, alignment rotation vector (deg).
 PARAMETER_NAMES = ("Gx", "Gy", "Gz", "Bx", "By", "Bz", "alignment x", "alignment y",
                    "alignment z")
@@ -242,23 +243,28 @@ def _wander(values: np.ndarray) -> np.ndarray:
 
 
 def _no_convergence(recording, method, init, snapshots, worst, wander, settings):
-    name = PARAMETER_NAMES[worst]
+    name, unit = PARAMETER_NAMES[worst], " deg" if worst >= 6 else ""
     shown = snapshots[-settings.settle_window:]
-    first = len(snapshots) - len(shown)
+    first, n_passes = len(snapshots) - len(shown), len(snapshots) - 1
     trail = ", ".join(f"{v[worst]:.4g}" for v, _ in shown)
-    unit = " deg" if worst >= 6 else ""
-    remedies = ["record a longer motion about all three axes" if recording.duration < 60.0
-                else "rotate about all three axes in turn, then together"]
-    if init != "auto":
-        remedies.insert(0, "start from the ellipsoid fit (--init auto)")
-    if settings.max_passes < KondoSettings.max_passes:
-        remedies.append(f"allow more passes than {settings.max_passes}")
-    remedies.append("or use --method refined (it also models soft iron, gyro bias and lag)")
     return CalibrationRefused(
-        f"method {method} did not settle in {len(snapshots) - 1} passes from the {init} "
-        f"initial values: {name} went {trail}{unit} over passes {first}-{len(snapshots) - 1} "
-        f"(may still move by {wander[worst]:.3g}{unit}, 1-sigma {shown[-1][1][worst]:.2g}{unit}), "
-        f"too unsettled to trust; " + ", ".join(remedies), cause="no-convergence")
+        f"method {method} did not settle in {n_passes} pass{'es' * (n_passes > 1)} from the "
+        f"{init} initial values: {name} went {trail}{unit} over passes {first}-{n_passes}"
+        f"{' (0: the initial values)' * (first == 0)}, so it may still move by "
+        f"{wander[worst]:.3g}{unit} (1-sigma {shown[-1][1][worst]:.2g}{unit}): "
+        + ", ".join(_remedies(recording, init, settings)), cause="no-convergence")
+
+
+def _remedies(recording, init, settings) -> list[str]:
+    """What would let the passes settle, leaving out what this run already did."""
+    remedies = ["start from the ellipsoid fit (--init auto)"] if init != "auto" else []
+    if settings.max_passes < KondoSettings.max_passes:
+        more = f"allow more than {settings.max_passes} passes (default {KondoSettings.max_passes})"
+        return remedies + [more]
+    remedies.append("record a longer motion about all three axes"
+                    if recording.duration < LONG_MOTION_S else
+                    "rotate about each axis in turn, then about all three together")
+    return remedies + ["or use --method refined (it also models soft iron, gyro bias and lag)"]
 
 
 def _divergence(method, n_pass, time_s, status, init) -> CalibrationRefused:
