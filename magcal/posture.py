@@ -10,6 +10,30 @@ settings that produced them, so that every table and file can say how it was mad
   accelerometer) or 9D (+ magnetometer, raw or calibrated). VQF's world frame is ENU with
   heading from the magnetometer (x east, y north, z up), the contract's fusion frame; its
   quaternions are ``w, x, y, z`` body -> world, as ours (checked in tests/test_posture.py).
+
+Magnetic disturbance rejection and the profile's quality (:func:`rejection_settings`).
+VQF flags the field as disturbed when its norm leaves the reference norm by more than
+``magNormTh`` (10 %) or its dip (from VQF's real-time 6D orientation) leaves the reference dip
+by more than ``magDipTh`` (10 deg); while flagged the heading is the gyro's alone for up to
+``magMaxRejectionTime`` (60 s). The first reference is accepted only after ``magNewFirstTime``
+(5 s) of motion within both thresholds. These defaults are made for any magnetometer, and
+they cost accuracy where the field is undisturbed: in fast motion (running with a phone) the
+real-time inclination error moves the dip by more than 10 deg, the field is never accepted or
+keeps being rejected, and the heading drifts on the gyro for a minute at a time (measured on
+the real phone trials: 13.6 deg heading RMSE with rejection on, 4.3 deg off).
+
+A calibrated field has norm 1 by construction, and the profile states how closely: its
+field-norm spread and residual ``r`` (``max`` of both) on the calibration recording. When
+``NORM_TEST_MARGIN * r <= magNormTh`` the norm test alone separates a disturbance from the
+calibration's own error with that margin (3 sigma), so the dip test need not carry detection
+and is widened to ``GOOD_PROFILE_DIP_TH_DEG`` (it then only catches disturbances that turn
+the field without changing its norm by 10 %, and no longer the fusion's own inclination
+error), and the first reference is accepted after ``GOOD_PROFILE_NEW_FIRST_TIME_S`` of motion,
+because a calibrated field's norm does not depend on the orientation the unit happens to show.
+The norm threshold stays at VQF's 10 %: rooms are not homogeneous to better than that (the
+real phone trials' calibrated norm varies by +-10 % without a disturbance), so tightening it
+rejects the room. Without a profile, with a profile that states no field-norm numbers, with
+``r`` above a third of the threshold or with a ``fail`` verdict, VQF's defaults are kept.
 """
 
 from __future__ import annotations
@@ -31,6 +55,12 @@ POSTURE_COLUMNS = (TIME, "qw", "qx", "qy", "qz", "roll_deg", "pitch_deg", "yaw_d
 VQF_VARIANTS = ("offline", "real-time")
 #: Accelerometer samples averaged to level the gyro-only start when there is no reference.
 LEVELLING_SAMPLES = 10
+#: VQF's own norm threshold for a disturbed field (relative to the reference norm).
+VQF_NORM_TH = 0.1
+#: A profile is good when its field-norm residual is at most VQF_NORM_TH / NORM_TEST_MARGIN.
+NORM_TEST_MARGIN = 3.0
+GOOD_PROFILE_DIP_TH_DEG = 20.0
+GOOD_PROFILE_NEW_FIRST_TIME_S = 2.0
 
 
 @dataclass
@@ -56,8 +86,9 @@ class PostureEstimate:
         if s["estimator"] == "gyro-integration":
             return f"gyro integration only, start {s['start']}"
         rejection = "on" if s["params"].get("magDistRejectionEnabled", True) else "off"
+        tuned = f" ({s['rejection_settings']})" if s.get("rejection_settings") else ""
         return (f"VQF {s['variant']} {s['dimensions']}, magnetometer {s['magnetometer']}, "
-                f"magnetic disturbance rejection {rejection}")
+                f"magnetic disturbance rejection {rejection}{tuned}")
 
     def to_csv_text(self) -> str:
         table = np.column_stack([self.time, self.quat, self.euler_deg])
@@ -142,14 +173,35 @@ def _default_start(recording: Recording) -> tuple[Rotation, int, str]:
     return levelled_start(recording.acc), 0, "levelled from the accelerometer, yaw 0"
 
 
+def rejection_settings(calibration: Calibration | None) -> tuple[dict, str]:
+    """The disturbance-rejection VQFParams a calibration's quality allows, and why.
+
+    Empty (VQF's defaults) unless the profile is good: see the module docstring."""
+    quality = calibration.quality if calibration is not None else {}
+    spread, residual = quality.get("field_norm_spread"), quality.get("residual_rms")
+    if spread is None or residual is None or quality.get("verdict") == "fail":
+        return {}, ""
+    norm_error = max(float(spread), float(residual))
+    if not NORM_TEST_MARGIN * norm_error <= VQF_NORM_TH:  # NaN counts as poor
+        return {}, ""
+    settings = {"magDipTh": GOOD_PROFILE_DIP_TH_DEG,
+                "magNewFirstTime": GOOD_PROFILE_NEW_FIRST_TIME_S}
+    reason = (f"good profile, field-norm residual {100 * norm_error:.1f} %: dip threshold "
+              f"{GOOD_PROFILE_DIP_TH_DEG:g} deg, first field after "
+              f"{GOOD_PROFILE_NEW_FIRST_TIME_S:g} s")
+    return settings, reason
+
+
 def fuse_vqf(recording: Recording, calibration: Calibration | None = None, *,
              use_mag: bool = True, mag_rejection: bool = True, variant: str = "offline",
-             params: dict | None = None) -> PostureEstimate:
+             params: dict | None = None, profile_settings: bool = True) -> PostureEstimate:
     """VQF orientation: 9D with the magnetometer (calibrated when ``calibration`` is given,
     else raw readings), 6D with ``use_mag=False``.
 
-    ``mag_rejection`` switches VQF's magnetic disturbance rejection; ``params`` overrides
-    other VQFParams. VQF assumes a fixed rate: the median sampling interval is used.
+    ``mag_rejection`` switches VQF's magnetic disturbance rejection; with it on and
+    ``profile_settings``, a good profile's quality relaxes the rejection settings
+    (:func:`rejection_settings`). ``params`` overrides any VQFParams, those included. VQF
+    assumes a fixed rate: the median sampling interval is used.
     """
     if variant not in VQF_VARIANTS:
         raise InputError(f"unknown VQF variant '{variant}': use one of {', '.join(VQF_VARIANTS)}")
@@ -157,7 +209,9 @@ def fuse_vqf(recording: Recording, calibration: Calibration | None = None, *,
         raise InputError("a calibration was given but the magnetometer is disabled: "
                          "drop the profile or enable the magnetometer")
     recording.require_samples(2, "posture estimation")
-    params = {**(params or {}), "magDistRejectionEnabled": bool(mag_rejection)}
+    tuned, reason = (rejection_settings(calibration) if mag_rejection and profile_settings
+                     else ({}, ""))
+    params = {**tuned, **(params or {}), "magDistRejectionEnabled": bool(mag_rejection)}
     ts = recording.sample_period
     gyr, acc = (np.ascontiguousarray(a, dtype=float) for a in (recording.gyr, recording.acc))
     mag, source = _magnetometer_input(recording, calibration, use_mag)
@@ -168,7 +222,8 @@ def fuse_vqf(recording: Recording, calibration: Calibration | None = None, *,
     dimensions = "9D" if mag is not None else "6D"
     quat = np.asarray(out[f"quat{dimensions}"], dtype=float)
     settings = {"estimator": "vqf", "variant": variant, "dimensions": dimensions,
-                "magnetometer": source, "sample_period_s": ts, "params": params}
+                "magnetometer": source, "sample_period_s": ts, "params": params,
+                "rejection_settings": reason}
     diagnostics = {key: np.asarray(out[key]) for key in ("restDetected", "magDistDetected")
                    if key in out}
     return PostureEstimate(recording.time, wxyz(rotation_from_wxyz(quat)), settings, diagnostics)

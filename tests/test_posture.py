@@ -4,15 +4,30 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from magcal.calibration import calibrate
 from magcal.calibration.model import Calibration
 from magcal.cli import main
 from magcal.errors import InputError
 from magcal.geometry import euler_deg, rotation_from_euler_deg, rotation_from_wxyz, wxyz
-from magcal.posture import (POSTURE_COLUMNS, cumulative_product, fuse_vqf, integrate_gyro,
-                            levelled_start, reference_quaternions)
+from magcal.posture import (
+    POSTURE_COLUMNS,
+    cumulative_product,
+    fuse_vqf,
+    integrate_gyro,
+    levelled_start,
+    reference_quaternions,
+    rejection_settings,
+)
 from magcal.recording import Recording, load_recording
 from magcal.sensors import G0
 from magcal.simulate import SimulationConfig, simulate
+from magcal.validation import (
+    error_angles,
+    heading_offset,
+    moving_mask,
+    remove_heading_offset,
+    score,
+)
 
 DIP = np.radians(50)
 FIELD_ENU = np.array([0.0, np.cos(DIP), -np.sin(DIP)])  # north and down
@@ -171,3 +186,105 @@ def test_posture_command_refuses_a_profile_with_no_mag(tmp_path, recording_file,
     assert status == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
     assert not (tmp_path / "out.csv").exists()
+
+
+# --- Rejection settings from the profile's quality ------------------------------------------
+
+MAGNET_START_S, MAGNET_END_S = 15.0, 23.0
+
+
+@pytest.fixture(scope="module")
+def good_profile_case(paper_sim):
+    """A profile calibrated (ellipsoid) on the paper-like calibration motion, and a validation
+    motion of the same unit with its true calibration (to place a magnet in raw units)."""
+    calibration_recording, _, truth = paper_sim
+    profile = calibrate(calibration_recording, method="ellipsoid")
+    recording, _ = simulate(SimulationConfig(motion="validation", duration_s=45), seed=11)
+    return recording, profile, truth
+
+
+def with_magnet(recording, truth, field_world=(0.6, 0.0, 0.0)):
+    """A world-fixed extra field (0.6 of the earth field, east) from 15 to 23 s."""
+    t = recording.time
+    on = ((t >= MAGNET_START_S) & (t <= MAGNET_END_S)).astype(float)[:, None]
+    body = rotation_from_wxyz(recording.ref_quat).inv().apply(field_world) * on
+    out = recording.slice(0)
+    out.mag = recording.mag + truth.raw_from_body(body) - truth.offset
+    return out
+
+
+def heading_errors_deg(estimate, recording, offset_from=None):
+    """Heading error per sample after removing the world-frame offset of ``offset_from``
+    (default: the estimate's own), so that a magnet's pull is not averaged into the offset."""
+    scored = moving_mask(recording)
+    reference = (offset_from or estimate).quat[scored]
+    offset = heading_offset(reference, recording.ref_quat[scored])
+    heading, _ = error_angles(remove_heading_offset(estimate.quat, offset), recording.ref_quat)
+    return np.degrees(np.abs(heading)), scored
+
+
+def quality_of(spread, residual=None, verdict="pass"):
+    return Calibration("ellipsoid", np.zeros(3), np.eye(3),
+                       quality={"field_norm_spread": spread, "verdict": verdict,
+                                "residual_rms": spread if residual is None else residual})
+
+
+@pytest.mark.parametrize("calibration", [None, Calibration("truth", np.zeros(3), np.eye(3)),
+                                         quality_of(0.04), quality_of(0.01, residual=0.05),
+                                         quality_of(0.005, verdict="fail"),
+                                         quality_of(float("nan"))])
+def test_vqf_defaults_without_a_good_profile(calibration):
+    assert rejection_settings(calibration) == ({}, "")
+
+
+def test_a_good_profile_relaxes_the_dip_test_and_the_first_field_wait():
+    settings, reason = rejection_settings(quality_of(0.02))
+    # VQF's defaults are 10 deg and 5 s (vqf.hpp); the norm test keeps VQF's 10 %.
+    assert settings == {"magDipTh": 20.0, "magNewFirstTime": 2.0}
+    assert "good profile" in reason and "2.0 %" in reason
+
+
+def test_a_good_profile_keeps_the_heading_accurate_with_rejection_on(good_profile_case):
+    recording, profile, _ = good_profile_case
+    assert rejection_settings(profile)[0]  # the ellipsoid fit of the simulation is good
+    errors, scored = heading_errors_deg(fuse_vqf(recording, profile), recording)
+    assert np.sqrt(np.mean(errors[scored] ** 2)) <= 1.0
+
+
+def test_a_good_profile_still_rejects_a_magnet(good_profile_case):
+    recording, profile, truth = good_profile_case
+    disturbed = with_magnet(recording, truth)
+    during = (recording.time >= MAGNET_START_S) & (recording.time <= MAGNET_END_S + 5)
+    clean = fuse_vqf(recording, profile)
+    rejected, _ = heading_errors_deg(fuse_vqf(disturbed, profile), recording, clean)
+    followed, _ = heading_errors_deg(fuse_vqf(disturbed, profile, mag_rejection=False),
+                                     recording, clean)
+    # A 0.6 field east turns the horizontal field by ~40 deg: without rejection the heading
+    # is pulled towards it (VQF's 9 s heading filter); with rejection the gyro carries it.
+    assert followed[during].max() > 10.0
+    assert rejected[during].max() < 2.0
+
+
+def test_user_params_override_the_profile_settings(good_profile_case):
+    recording, profile, _ = good_profile_case
+    estimate = fuse_vqf(recording, profile, params={"magDipTh": 7.0})
+    assert estimate.settings["params"]["magDipTh"] == 7.0
+    assert "good profile" in estimate.describe()
+    plain = fuse_vqf(recording, profile, profile_settings=False)
+    assert "magDipTh" not in plain.settings["params"] and "good profile" not in plain.describe()
+
+
+def test_a_good_profile_recovers_the_running_phone_trial(data_dir):
+    """Running with the phone in the hand: VQF's default dip test flags the undisturbed field
+    (the real-time inclination error) and the heading drifts on the gyro."""
+    folder = data_dir / "phone_more"
+    trial = load_recording(folder / "phone_Jakob_iPhone4S_NoDist_RunningHand.csv.gz")
+    profile = calibrate(load_recording(folder / "phone_iPhone4S_d3_calibration.csv.gz"),
+                        method="ellipsoid")
+    scored = moving_mask(trial) & np.isfinite(trial.ref_quat[:, 0])
+    rmse = {name: score(name, fuse_vqf(trial, profile, **options), trial.ref_quat,
+                        scored).heading_rmse_deg
+            for name, options in {"off": {"mag_rejection": False},
+                                  "defaults": {"profile_settings": False}, "profile": {}}.items()}
+    assert rmse["defaults"] > rmse["off"] + 5.0  # what the defaults cost (13.6 vs 4.3 deg)
+    assert rmse["profile"] < rmse["off"] + 1.0
