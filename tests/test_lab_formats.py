@@ -179,8 +179,8 @@ def test_mt_export_round_trip_gives_the_same_profile(sim, tmp_path, capsys):
     assert run(capsys, "import", export, "--from", "xsens", "-o", tmp_path / "imp.csv")[0] == 0
     for method in ("1", "ellipsoid"):
         direct, via = tmp_path / f"direct{method}.json", tmp_path / f"via{method}.json"
-        assert run(capsys, "calibrate", folder / "sim.csv", "--method", method, "-o", direct)[0] == 0
-        assert run(capsys, "calibrate", tmp_path / "imp.csv", "--method", method, "-o", via)[0] == 0
+        for recording, profile in ((folder / "sim.csv", direct), (tmp_path / "imp.csv", via)):
+            assert run(capsys, "calibrate", recording, "--method", method, "-o", profile)[0] == 0
         np.testing.assert_allclose(profile_numbers(via), profile_numbers(direct),
                                    rtol=1e-6, atol=1e-8)
         assert json.loads(via.read_text())["sensor"]["unit_id"] == "00B42D1C"
@@ -338,7 +338,7 @@ def test_take_import_then_sto_in_two_commands(take, tmp_path, capsys):
     # the others', so the common time base starts there and runs to the shortest end.
     assert [load_recording(r).time[0] for r in recordings] == pytest.approx([0.05, 0, 0])
     assert time[0] == pytest.approx(0.05) and time[-1] == pytest.approx(11.99)
-    for path, name in zip(recordings, columns):
+    for path, name in zip(recordings, columns, strict=True):
         csv_time, csv_quat = posture_csv(capsys, tmp_path, path)
         rows = np.searchsorted(csv_time, time - 1e-9)
         np.testing.assert_allclose(columns[name], csv_quat[rows], atol=2e-9)

@@ -1,9 +1,7 @@
 """``magcal import`` and ``magcal posture --format opensense`` (CONTRACTS.md sections 4, 6).
 
-Import: every input is read and checked before anything is written. One input and an output
-ending in ``.csv``/``.csv.gz`` writes that file; otherwise the output is a folder with one
-recording per input, ``<unit_id>.csv`` (the file's stem where there is no unit id), as
-``magcal record`` names them.
+Import: see :func:`magcal.formats.importer.import_files` (shared with the app's File >
+Import).
 
 Posture for OpenSense, one recording or a set (one column per unit, on a common time base):
 
@@ -25,14 +23,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..formats import IMPORT_FORMATS, parse_column_map, read_columns, read_xsens
-from ..formats.common import check_output_file, check_output_folder, is_recording_path
+from ..formats import IMPORT_FORMATS
+from ..formats.common import check_output_file
+from ..formats.importer import import_files
 from ..formats.opensense import common_time_base, write_sto
 from ..posture import fuse_vqf, integrate_gyro
 from ..profile import calibration_from_profile, read_profile
 from ..recording import load_recording
 
-SEGMENT_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 #: The header rate is written as DataRate when it agrees with the samples to this fraction.
 RATE_AGREEMENT = 0.01
 
@@ -61,85 +59,15 @@ def register(commands) -> None:
 
 
 def run_import(args) -> int:
-    _check_import_options(args)
-    to_file = len(args.files) == 1 and is_recording_path(args.output)
-    if len(args.files) > 1 and is_recording_path(args.output):
-        raise InputError(f"{len(args.files)} files go to a folder, one recording each: give "
-                         f"-o a folder, not {args.output}")
-    (check_output_file if to_file else check_output_folder)(args.output)
-    results = _read_inputs(args)
-    _apply_subject(results, args.segment, args.athlete_id)
-    outputs = [args.output] if to_file else _output_names(results, args.output)
-    if not to_file:
-        args.output.mkdir(exist_ok=True)
-    for result, output in zip(results, outputs):
-        result.recording.save(output)
-        print(f"{result.source.name} -> {output}: {result.describe()}")
-    return 0
-
-
-def _check_import_options(args) -> None:
-    if args.source_format == "columns" and not args.map:
-        raise InputError("--from columns needs --map (which columns are time, gyr, acc, mag "
-                         "and their units), e.g. --map time=t:ms,gyr=gx,gy,gz:deg/s,"
-                         "acc=ax,ay,az:g,mag=mx,my,mz:uT")
     if args.source_format == "xsens" and (args.map or args.delimiter):
         raise InputError("--map and --delimiter are for --from columns; MT Manager exports "
                          "name their own columns")
-
-
-def _read_inputs(args):
-    if args.source_format == "xsens":
-        return read_xsens(args.files)
-    from ..formats.columns import delimiter_from
-
-    column_map = parse_column_map(args.map)
-    delimiter = delimiter_from(args.delimiter) if args.delimiter else None
-    return [read_columns(path, column_map, delimiter) for path in args.files]
-
-
-def _apply_subject(results, segments: list[str], athlete_id: str | None) -> None:
-    by_unit, single = _segment_map(segments, len(results))
-    known = {r.recording.meta.get("unit_id") or r.source.name.split(".")[0]: r for r in results}
-    unknown = sorted(set(by_unit) - set(known))
-    if unknown:
-        raise InputError(f"--segment names unit {', '.join(unknown)}, not among the inputs "
-                         f"({', '.join(sorted(known))})")
-    for unit, result in known.items():
-        segment = single or by_unit.get(unit)
-        if segment:
-            result.recording.meta["segment"] = segment
-        if athlete_id:
-            result.recording.meta["athlete_id"] = athlete_id
-
-
-def _segment_map(segments: list[str], inputs: int) -> tuple[dict[str, str], str | None]:
-    by_unit, single = {}, None
-    for item in segments:
-        unit, sep, segment = item.rpartition("=")
-        if not SEGMENT_NAME.match(segment):
-            raise InputError(f"--segment '{item}': a segment is one word of letters, digits "
-                             "and '_' (e.g. pelvis, tibia_r)")
-        if sep:
-            by_unit[unit.strip()] = segment
-        elif inputs > 1 or single:
-            raise InputError(f"--segment {item} without a unit, but there are {inputs} "
-                             "inputs: write UNIT=SEGMENT for each (e.g. 00B421AF=pelvis)")
-        else:
-            single = segment
-    return by_unit, single
-
-
-def _output_names(results, folder: Path) -> list[Path]:
-    names = []
-    for result in results:
-        stem = result.recording.meta.get("unit_id") or result.source.name.split(".")[0]
-        names.append(folder / (re.sub(r"[^A-Za-z0-9_.-]", "_", stem) + ".csv"))
-    repeated = sorted({n.name for n in names if names.count(n) > 1})
-    if repeated:
-        raise InputError(f"two inputs would both be written to {', '.join(repeated)} (the same "
-                         "unit id twice?): import them into different folders")
-    return names
+    written = import_files(args.files, args.source_format, args.output,
+                           column_map=args.map, delimiter=args.delimiter,
+                           segments=args.segment, athlete_id=args.athlete_id)
+    for result, output in written:
+        print(f"{result.source.name} -> {output}: {result.describe()}")
+    return 0
 
 
 # -- posture --format opensense ------------------------------------------------------------
@@ -165,14 +93,14 @@ def run_posture_opensense(args) -> int:
     calibrations = pair_profiles(recordings, list(args.profile or []))
     names, notes = column_names(recordings)
     series = []
-    for recording, calibration in zip(recordings, calibrations):
+    for recording, calibration in zip(recordings, calibrations, strict=True):
         estimate = (integrate_gyro(recording) if args.gyro_only else
                     fuse_vqf(recording, calibration, use_mag=not args.no_mag,
                              mag_rejection=args.mag_rejection, variant=args.variant))
         series.append((estimate.time, estimate.quat))
     time, quats = common_time_base(series, names)
     rate = _data_rate(recordings[0], time)
-    write_sto(args.output, time, dict(zip(names, quats)), rate)
+    write_sto(args.output, time, dict(zip(names, quats, strict=True)), rate)
     for note in notes:
         print(f"note: {note}")
     print(f"wrote {len(time)} rows x {len(names)} sensors ({', '.join(names)}) to "

@@ -84,7 +84,7 @@ def parse_column_map(text: str) -> ColumnMap:
         raise InputError(f"--map '{text}' is not a column map: write e.g. "
                          "time=t:ms,gyr=gx,gy,gz:deg/s,acc=ax,ay,az:g,mag=mx,my,mz:uT")
     entries = {}
-    for key, following in zip(keys, [*keys[1:], None]):
+    for key, following in zip(keys, [*keys[1:], None], strict=True):
         end = following.start() if following else len(text)
         entries[key.group(1)] = text[key.end():end]
     return _build_map(entries, "--map")

@@ -68,7 +68,7 @@ def sto_text(time: np.ndarray, columns: dict[str, np.ndarray], rate_hz: float) -
     for quat in columns.values():
         text = np.char.mod("%.9f", quat)
         cells.append([",".join(row) for row in text])
-    for row in zip(*cells):
+    for row in zip(*cells, strict=True):
         buffer.write("\t".join(row) + "\n")
     return buffer.getvalue()
 
@@ -111,7 +111,8 @@ def common_time_base(series: list[tuple[np.ndarray, np.ndarray]],
     start = max(t[0] for t, _ in series)
     stop = min(t[-1] for t, _ in series)
     if stop <= start:
-        spans = ", ".join(f"{n} {t[0]:.3f}-{t[-1]:.3f} s" for n, (t, _) in zip(names, series))
+        spans = ", ".join(f"{n} {t[0]:.3f}-{t[-1]:.3f} s"
+                          for n, (t, _) in zip(names, series, strict=True))
         raise InputError(f"the recordings do not overlap in time ({spans}): they must come "
                          "from one take, with time_s on one clock")
     grid_time = series[0][0]

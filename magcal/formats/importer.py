@@ -1,0 +1,106 @@
+"""Import vendor exports into recordings: the flow shared by ``magcal import`` and the app.
+
+Every input is read and checked before anything is written, and the output is checked before
+any input is read. One input and an output ending in ``.csv``/``.csv.gz`` writes that file;
+otherwise the output is a folder with one recording per input, ``<unit_id>.csv`` (the file's
+stem where there is no unit id), as ``magcal record`` names them. Segments (``# segment:``,
+the OpenSense column ``<segment>_imu``) are given as ``SEGMENT`` for a single input or
+``UNIT=SEGMENT`` per unit, UNIT being the unit id (or the file stem without one).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from ..errors import InputError
+from .columns import ColumnMap, delimiter_from, parse_column_map, read_columns
+from .common import ImportResult, check_output_file, check_output_folder, is_recording_path
+from .xsens import read_xsens
+
+SEGMENT_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+
+def import_files(paths, source_format: str, output: str | Path, *,
+                 column_map: ColumnMap | str | None = None, delimiter: str | None = None,
+                 segments=(), athlete_id: str | None = None,
+                 ) -> list[tuple[ImportResult, Path]]:
+    """Read ``paths`` (``source_format`` ``xsens`` or ``columns``), write the recordings."""
+    paths, output = [Path(p) for p in paths], Path(output)
+    if not paths:
+        raise InputError("no file to import: choose one or more exports")
+    to_file = len(paths) == 1 and is_recording_path(output)
+    if len(paths) > 1 and is_recording_path(output):
+        raise InputError(f"{len(paths)} files go to a folder, one recording each: give a "
+                         f"folder, not {output}")
+    (check_output_file if to_file else check_output_folder)(output)
+    results = read_inputs(paths, source_format, column_map, delimiter)
+    apply_subject(results, list(segments), athlete_id)
+    outputs = [output] if to_file else output_names(results, output)
+    if not to_file:
+        output.mkdir(exist_ok=True)
+    for result, path in zip(results, outputs, strict=True):
+        result.recording.save(path)
+    return list(zip(results, outputs, strict=True))
+
+
+def read_inputs(paths: list[Path], source_format: str, column_map, delimiter):
+    if source_format == "xsens":
+        return read_xsens(paths)
+    if source_format != "columns":
+        raise InputError(f"unknown import format '{source_format}': xsens or columns")
+    if not column_map:
+        raise InputError("--from columns needs --map (which columns are time, gyr, acc, mag "
+                         "and their units), e.g. --map time=t:ms,gyr=gx,gy,gz:deg/s,"
+                         "acc=ax,ay,az:g,mag=mx,my,mz:uT")
+    if isinstance(column_map, str):
+        column_map = parse_column_map(column_map)
+    separator = delimiter_from(delimiter) if delimiter else None
+    return [read_columns(path, column_map, separator) for path in paths]
+
+
+def unit_key(result: ImportResult) -> str:
+    return result.recording.meta.get("unit_id") or result.source.name.split(".")[0]
+
+
+def apply_subject(results: list[ImportResult], segments: list[str],
+                  athlete_id: str | None) -> None:
+    by_unit, single = segment_map(segments, len(results))
+    known = {unit_key(r): r for r in results}
+    unknown = sorted(set(by_unit) - set(known))
+    if unknown:
+        raise InputError(f"--segment names unit {', '.join(unknown)}, not among the inputs "
+                         f"({', '.join(sorted(known))})")
+    for unit, result in known.items():
+        segment = single or by_unit.get(unit)
+        if segment:
+            result.recording.meta["segment"] = segment
+        if athlete_id:
+            result.recording.meta["athlete_id"] = athlete_id
+
+
+def segment_map(segments: list[str], inputs: int) -> tuple[dict[str, str], str | None]:
+    """``UNIT=SEGMENT`` items as a dict, and a lone ``SEGMENT`` (one input only)."""
+    by_unit, single = {}, None
+    for item in segments:
+        unit, sep, segment = item.rpartition("=")
+        if not SEGMENT_NAME.match(segment.strip()):
+            raise InputError(f"--segment '{item}': a segment is one word of letters, digits "
+                             "and '_' (e.g. pelvis, tibia_r)")
+        if sep:
+            by_unit[unit.strip()] = segment.strip()
+        elif inputs > 1 or single:
+            raise InputError(f"--segment {item} without a unit, but there are {inputs} "
+                             "inputs: write UNIT=SEGMENT for each (e.g. 00B421AF=pelvis)")
+        else:
+            single = segment.strip()
+    return by_unit, single
+
+
+def output_names(results: list[ImportResult], folder: Path) -> list[Path]:
+    names = [folder / (re.sub(r"[^A-Za-z0-9_.-]", "_", unit_key(r)) + ".csv") for r in results]
+    repeated = sorted({n.name for n in names if names.count(n) > 1})
+    if repeated:
+        raise InputError(f"two inputs would both be written to {', '.join(repeated)} (the same "
+                         "unit id twice?): import them into different folders")
+    return names
