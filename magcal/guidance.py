@@ -1,4 +1,4 @@
-"""Live guidance for the calibration motion, and verdicts on the quality numbers (Qt-free).
+"""Live guidance for the calibration motion (Qt-free).
 
 The desktop application asks two questions while the athlete moves: *is the segment still?*
 (the "hold still" step) and *is the motion rich enough yet, and if not, what is missing?*
@@ -20,6 +20,7 @@ from .calibration import MIN_SAMPLES
 from .calibration.excitation import check_excitation
 from .calibration.model import Calibration
 from .calibration.quality import N_REGIONS, coverage_counts, rotation_per_axis_deg
+from .calibration.verdict import COVERAGE_GOOD, ROTATION_GOOD_DEG
 from .errors import CalibrationRefused
 from .recording import Recording
 from .validation import STILL_RAD_S, smoothed_rate
@@ -49,11 +50,10 @@ MOTION_PHRASES: dict[str, tuple[str, str, str]] = {
              "turn the toes in and out"),
 }
 
-#: Rotation (integral of |w_i| dt) wanted about each body axis before suggesting to stop.
-ROTATION_TARGET_DEG = 360.0
-#: Share of the 100 sphere regions the field should have visited. A body-worn unit cannot
-#: point everywhere (the paper's motion leaves ~60 % of the regions empty).
-COVERAGE_TARGET_PERCENT = 25.0
+#: The live targets are the quality rules' "pass" limits: rotation (integral of |w_i| dt)
+#: about each body axis, and the share of the 100 sphere regions the field visited.
+ROTATION_TARGET_DEG = ROTATION_GOOD_DEG
+COVERAGE_TARGET_PERCENT = COVERAGE_GOOD
 HOLD_STILL_S = 2.0
 
 
@@ -129,54 +129,3 @@ def still_seconds(recording: Recording, threshold_rad_s: float = STILL_RAD_S) ->
         return 0.0
     last_move = len(moving) - 1 - int(np.argmax(moving[::-1])) if moving.any() else 0
     return float(recording.time[-1] - recording.time[last_move])
-
-
-# -- verdicts on a calibration's quality numbers ---------------------------------------------
-@dataclass
-class Verdict:
-    name: str
-    value: str
-    verdict: str  # "pass", "warn" or "fail"
-    reason: str
-
-
-def _grade(value: float, good: float, poor: float, higher_is_better: bool) -> str:
-    if not higher_is_better:
-        value, good, poor = -value, -good, -poor
-    return "pass" if value >= good else "warn" if value >= poor else "fail"
-
-
-def quality_verdicts(quality: dict) -> list[Verdict]:
-    """Pass / warn / fail for each quality number, with the reason in words."""
-    out = []
-    spread = 100 * quality["field_norm_spread"]
-    grade = _grade(spread, 1.0, 3.0, higher_is_better=False)
-    out.append(Verdict("field norm spread", f"{spread:.2f} %", grade,
-                       {"pass": "the calibrated field has a constant magnitude",
-                        "warn": "the field magnitude varies: a metal object nearby?",
-                        "fail": "the field magnitude varies a lot: recalibrate away from "
-                                "metal and electronics"}[grade]))
-    residual = 100 * quality["residual_rms"]
-    grade = _grade(residual, 1.0, 3.0, higher_is_better=False)
-    out.append(Verdict("residual RMS", f"{residual:.2f} % of the field", grade,
-                       {"pass": "the model fits the readings",
-                        "warn": "the model fits the readings loosely",
-                        "fail": "the model does not fit the readings: recalibrate"}[grade]))
-    covered = 100 - quality["gaps_percent"]
-    grade = _grade(covered, COVERAGE_TARGET_PERCENT, COVERAGE_TARGET_PERCENT / 2, True)
-    out.append(Verdict("field directions covered", f"{covered:.0f} % of the sphere", grade,
-                       "enough directions seen" if grade == "pass" else
-                       "few field directions seen: combine the motions to point the sensor in "
-                       "more directions"))
-    rotation = np.asarray(quality["rotation_deg"])
-    weakest = int(np.argmin(rotation))
-    grade = _grade(rotation[weakest], ROTATION_TARGET_DEG, ROTATION_TARGET_DEG / 4, True)
-    out.append(Verdict("rotation per body axis", " / ".join(f"{r:.0f}" for r in rotation)
-                       + " deg", grade, "every axis was rotated enough" if grade == "pass" else
-                       f"little rotation about body {'xyz'[weakest]}: add that motion"))
-    duration = quality["duration_s"]
-    grade = _grade(duration, 20.0, 10.0, True)
-    out.append(Verdict("duration", f"{duration:.0f} s", grade,
-                       "long enough" if grade == "pass" else "short: the estimates are less "
-                       "certain, move for 20 s or more"))
-    return out

@@ -1,18 +1,47 @@
 """The profile library: profiles saved per sensor unit and date in the user data directory
-(``profiles/<unit id>/<date>_<athlete>_<segment>_<method>.json``)."""
+(``profiles/<unit id>/<date>_<athlete>_<segment>_<method>.json``), found again per unit and
+"closest to this date" (as imucal does). Core, so that the command line and the app share it.
+
+The data directory is the platform's user data folder for ``magcal`` (platformdirs:
+``~/.local/share/magcal`` on Linux, ``%LOCALAPPDATA%\\magcal`` on Windows), or
+``$MAGCAL_DATA_DIR`` (tests, portable installs).
+"""
 
 from __future__ import annotations
 
+import json
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from magcal.errors import InputError
-from magcal.profile import read_profile, write_profile
+import platformdirs
 
-from .settings import profiles_dir
+from .errors import InputError
+from .profile import read_profile, write_profile
 
+DATA_DIR_ENV = "MAGCAL_DATA_DIR"
 UNKNOWN_UNIT = "unknown-unit"
+
+
+def data_dir() -> Path:
+    """The user data directory (created on first use)."""
+    override = os.environ.get(DATA_DIR_ENV)
+    path = Path(override) if override else Path(platformdirs.user_data_dir("magcal", False))
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def profiles_dir() -> Path:
+    path = data_dir() / "profiles"
+    path.mkdir(exist_ok=True)
+    return path
+
+
+def recordings_dir() -> Path:
+    path = data_dir() / "recordings"
+    path.mkdir(exist_ok=True)
+    return path
 
 
 @dataclass
@@ -32,7 +61,8 @@ def _safe(text: str) -> str:
 
 
 def profile_path(doc: dict, root: Path | None = None) -> Path:
-    """Where a profile document goes in the library (a new name if that exists)."""
+    """Where a profile document goes in the library: the same document saved twice keeps its
+    one file; a different one with the same name gets a new name."""
     unit = doc.get("sensor", {}).get("unit_id") or UNKNOWN_UNIT
     subject = doc.get("subject", {})
     stamp = doc["created_utc"][:19].replace(":", "")
@@ -40,10 +70,17 @@ def profile_path(doc: dict, root: Path | None = None) -> Path:
                                        subject.get("segment", ""), doc["method"]))
     folder = (root or profiles_dir()) / _safe(unit)
     path, n = folder / f"{name}.json", 1
-    while path.exists():
+    while path.exists() and not _same_document(path, doc):
         n += 1
         path = folder / f"{name}-{n}.json"
     return path
+
+
+def _same_document(path: Path, doc: dict) -> bool:
+    try:
+        return json.loads(path.read_text(encoding="utf-8")) == doc
+    except (OSError, ValueError):
+        return False
 
 
 def save_to_library(doc: dict, root: Path | None = None) -> Path:
@@ -78,3 +115,18 @@ def delete_entry(entry: LibraryEntry) -> None:
     entry.path.unlink(missing_ok=True)
     if entry.path.parent.is_dir() and not any(entry.path.parent.iterdir()):
         entry.path.parent.rmdir()
+
+
+def closest_profile(unit_id: str, when_utc: str, root: Path | None = None) -> LibraryEntry | None:
+    """The readable profile of a unit created closest to ``when_utc`` (ISO 8601)."""
+    from datetime import datetime
+
+    def distance(entry: LibraryEntry) -> float:
+        try:
+            return abs((datetime.fromisoformat(entry.created_utc)
+                        - datetime.fromisoformat(when_utc)).total_seconds())
+        except ValueError:
+            return float("inf")
+
+    entries = [e for e in list_library(root).get(unit_id, []) if not e.error]
+    return min(entries, key=distance, default=None)

@@ -36,8 +36,10 @@ def _validator() -> jsonschema.Draft202012Validator:
 
 
 def build_profile(calibration: Calibration, *, sensor: dict | None = None,
-                  subject: dict | None = None, recording_path: str | Path | None = None) -> dict:
-    """The profile document for a calibration (session details optional)."""
+                  subject: dict | None = None, recording_path: str | Path | None = None,
+                  metadata: dict | None = None) -> dict:
+    """The profile document for a calibration (session details optional); ``metadata``: the
+    recording's metadata lines, kept in ``source`` for provenance."""
     doc = {
         "format": FORMAT, "format_version": FORMAT_VERSION,
         "created_utc": utc_now(),
@@ -53,6 +55,8 @@ def build_profile(calibration: Calibration, *, sensor: dict | None = None,
     if recording_path is not None:
         path = Path(recording_path)
         doc["source"] = {"recording": path.name, "sha256": sha256_of(path)}
+        if metadata:
+            doc["source"]["metadata"] = {k: str(v) for k, v in metadata.items()}
     return doc
 
 

@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import gzip
 import io
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError
+from .outputs import write_atomic
 from .sensors import G0
 
 AXES = ("x", "y", "z")
@@ -108,7 +107,10 @@ class Recording:
 
     def save(self, path: str | Path) -> Path:
         """Write the recording atomically (a failed write leaves no partial file)."""
-        path = Path(path)
+        return write_atomic(Path(path), self.to_csv_text())
+
+    def to_csv_text(self) -> str:
+        """The recording contract's CSV, metadata lines first."""
         columns = list(SENSOR_COLUMNS)
         blocks = [self.time[:, None], self.gyr, self.acc, self.mag]
         for names, values in ((REF_EULER, self.ref_euler_deg), (REF_QUAT, self.ref_quat)):
@@ -122,27 +124,12 @@ class Recording:
         buffer = io.StringIO()
         buffer.write(csv_header(self.meta, columns))
         np.savetxt(buffer, table, delimiter=",", fmt="%.10g")
-        write_atomic(path, buffer.getvalue())
-        return path
+        return buffer.getvalue()
 
 
 def csv_header(meta: dict, columns) -> str:
     """The ``# key: value`` metadata lines, then the column header row."""
     return "".join(f"# {k}: {v}\n" for k, v in meta.items()) + ",".join(columns) + "\n"
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write text (gzip-compressed for ``.gz``) via a temporary file and a rename."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as raw:
-            data = text.encode("utf-8")
-            raw.write(gzip.compress(data, mtime=0) if path.suffix == ".gz" else data)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
 
 
 def open_text(path: Path):

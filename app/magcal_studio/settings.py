@@ -3,38 +3,15 @@
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
+from PySide6.QtCore import QSettings
 
-from PySide6.QtCore import QSettings, QStandardPaths
+from magcal.library import DATA_DIR_ENV, data_dir, profiles_dir, recordings_dir  # noqa: F401
 
 ORGANISATION, APPLICATION = "magcal", "magcal-studio"
-DATA_DIR_ENV = "MAGCAL_STUDIO_DATA"  # overrides the data directory (tests, portable installs)
 
 
 def settings() -> QSettings:
     return QSettings(ORGANISATION, APPLICATION)
-
-
-def data_dir() -> Path:
-    """The user data directory (AppDataLocation), created on first use."""
-    override = os.environ.get(DATA_DIR_ENV)
-    path = Path(override) if override else Path(
-        QStandardPaths.writableLocation(QStandardPaths.StandardLocation.AppDataLocation))
-    path.mkdir(parents=True, exist_ok=True)
-    return path
-
-
-def recordings_dir() -> Path:
-    path = data_dir() / "recordings"
-    path.mkdir(exist_ok=True)
-    return path
-
-
-def profiles_dir() -> Path:
-    path = data_dir() / "profiles"
-    path.mkdir(exist_ok=True)
-    return path
 
 
 def last_port() -> str:

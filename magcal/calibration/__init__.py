@@ -1,14 +1,13 @@
 """Calibration methods behind one entry point, :func:`calibrate`.
 
-=============  ================================================================
-``"1"``         paper method 1: EKF on sensitivity and offset (``kondo-1``)
-``"2"``         paper method 2: + gyro-to-magnetometer alignment (``kondo-2``)
-``"ellipsoid"`` algebraic ellipsoid fit (Li & Griffiths 2004), today's baseline
-``"refined"``   beyond the paper: full 3x3 soft iron, gyro bias, time lag, batch ML
-=============  ================================================================
+The methods and their names are in :mod:`magcal.calibration.methods` (one table).
+:func:`prepare` does what every method of one recording shares (the motion check and the
+ellipsoid fit that starts the iterative methods), so that a session runs it once.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -18,53 +17,89 @@ from ..sensors import SensorDescription, load_sensor
 from .ellipsoid import ellipsoid_calibration
 from .excitation import check_conditioning, check_excitation
 from .kondo import KondoSettings, run_kondo
+from .methods import METHOD_IDS, METHOD_TABLE, MethodInfo, method_info
 from .model import Calibration
-from .quality import quality_numbers
+from .quality import field_numbers, motion_numbers
 from .refined import RefinedSettings, run_refined
+from .verdict import Check, overall, quality_checks
 
-METHODS = ("1", "2", "ellipsoid", "refined")
-METHOD_NAMES = {"1": "kondo-1", "2": "kondo-2", "ellipsoid": "ellipsoid", "refined": "refined"}
 MIN_SAMPLES = 200
 #: Initial 1-sigma of sensitivity and offset, relative to the sensitivity: the ellipsoid
 #: fit starts within a few percent; the paper's nominal values can be 2x off.
 INIT_SIGMA_REL = {"auto": 0.1, "nominal": 0.5}
+METHODS = METHOD_IDS  # command-line ids, in the table's order
+METHOD_NAMES = {m.id: m.name for m in METHOD_TABLE}  # profile names by id
+
+
+@dataclass(frozen=True)
+class Preparation:
+    """What every method shares for one recording: motion numbers, excitation, the
+    ellipsoid fit (the start of the iterative methods)."""
+
+    motion: dict
+    excitation: dict
+    ellipsoid: Calibration
+
+
+def prepare(recording: Recording) -> Preparation:
+    """Check the motion (CalibrationRefused when degenerate) and fit the ellipsoid once."""
+    recording.require_samples(MIN_SAMPLES, "calibration")
+    excitation = check_excitation(recording)
+    return Preparation(motion_numbers(recording), excitation,
+                       ellipsoid_calibration(recording.mag))
 
 
 def calibrate(recording: Recording, method: str = "2", init: str = "auto",
               sensor: SensorDescription | str | None = None,
-              settings: KondoSettings | RefinedSettings | None = None) -> Calibration:
-    """Estimate a calibration; raises CalibrationRefused with the cause when it cannot."""
-    method = str(method)
-    if method not in METHODS:
-        raise InputError(f"unknown method '{method}': use one of {', '.join(METHODS)}")
+              settings: KondoSettings | RefinedSettings | None = None,
+              prepared: Preparation | None = None) -> Calibration:
+    """Estimate a calibration; raises CalibrationRefused with the cause when it cannot.
+
+    ``prepared`` (from :func:`prepare` on the same recording) skips the shared work."""
+    info = method_info(method)
     if init not in INIT_SIGMA_REL:
         raise InputError(f"unknown --init '{init}': use auto or nominal")
-    recording.require_samples(MIN_SAMPLES, f"calibration with method {method}")
-    excitation = check_excitation(recording)
-    if method == "refined":
+    prepared = prepared or prepare(recording)
+    if info.id == "refined":
         result = run_refined(recording, settings if isinstance(settings, RefinedSettings)
-                             else RefinedSettings())
-    elif method == "ellipsoid":
-        result = ellipsoid_calibration(recording.mag)
+                             else RefinedSettings(), start=prepared.ellipsoid)
+    elif info.id == "ellipsoid":
+        result = prepared.ellipsoid.copy()
     else:
-        result = _paper_method(recording, int(method), init, sensor, settings)
+        result = _paper_method(recording, int(info.id), init, sensor, settings, prepared)
     check_conditioning(result)
-    result.quality = quality_numbers(recording, result)
-    result.quality["excitation"] = excitation
-    result.quality["rejected_samples"] = _rejected_samples(result)
+    result.quality = {**prepared.motion, **field_numbers(recording, result),
+                      "excitation": prepared.excitation,
+                      "rejected_samples": _rejected_samples(result)}
+    left_out = result.diagnostics.get("rejected_samples", {})
+    if left_out:  # samples a method left out of its estimate (not merely down-weighted)
+        result.quality["left_out_samples"] = int(left_out.get("field_norm", 0)
+                                                 + left_out.get("residual_outliers", 0))
+    judge(result)
     return result
 
 
-def _paper_method(recording, method, init, sensor, settings) -> Calibration:
+def judge(result: Calibration) -> list[Check]:
+    """Grade a calibration by the one set of rules; stores ``verdict`` and ``checks`` in its
+    quality numbers (CONTRACTS.md 3) and returns the checks."""
+    scale = float(np.mean(np.abs(np.diag(result.soft_iron))))
+    checks = quality_checks(result.quality, result.uncertainty, scale)
+    result.quality["verdict"] = overall(checks)
+    result.quality["checks"] = [c.to_dict() for c in checks]
+    return checks
+
+
+def _paper_method(recording, method, init, sensor, settings, prepared) -> Calibration:
     if init == "auto":
-        start = ellipsoid_calibration(recording.mag)
+        start = prepared.ellipsoid
         sensitivity0, offset0 = np.abs(start.sensitivity), start.offset
     else:
         desc = sensor if isinstance(sensor, SensorDescription) else load_sensor(sensor)
         sensitivity0, offset0 = desc.nominal_sensitivity, desc.nominal_offset
     return run_kondo(recording, method, sensitivity0, offset0, init=init,
                      init_sigma_rel=INIT_SIGMA_REL[init], far_start=init == "nominal",
-                     settings=settings or KondoSettings())
+                     settings=settings if isinstance(settings, KondoSettings)
+                     else KondoSettings())
 
 
 def _rejected_samples(result: Calibration) -> int:
@@ -73,5 +108,6 @@ def _rejected_samples(result: Calibration) -> int:
     return int(rejected if rejected is not None else result.diagnostics.get("gated", 0))
 
 
-__all__ = ["calibrate", "Calibration", "KondoSettings", "RefinedSettings", "METHODS",
-           "METHOD_NAMES"]
+__all__ = ["calibrate", "prepare", "judge", "Check", "Preparation", "Calibration", "KondoSettings",
+           "RefinedSettings", "METHODS", "METHOD_IDS", "METHOD_TABLE", "METHOD_NAMES", "MethodInfo",
+           "method_info", "MIN_SAMPLES"]

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..geometry import zyz_deg
+from .methods import aligning_names
 
 #: Methods that estimate the alignment A; the others fix it to the identity.
-ALIGNING_METHODS = frozenset({"kondo-2", "refined", "truth"})
+ALIGNING_METHODS = aligning_names() | {"truth"}
 
 
 @dataclass
@@ -21,6 +23,8 @@ class Calibration:
     parameter where the method gives them; ``quality`` the numbers of
     :mod:`magcal.calibration.quality`; ``history`` the convergence of every parameter
     (time axis plus one array per parameter), ``diagnostics`` everything else a method reports.
+    ``gyro_bias_rad_s`` and ``time_offset_s`` (magnetometer behind the gyro) where the method
+    estimates them (the refined method).
     """
 
     method: str
@@ -31,6 +35,8 @@ class Calibration:
     quality: dict = field(default_factory=dict)
     history: dict = field(default_factory=dict)
     diagnostics: dict = field(default_factory=dict)
+    gyro_bias_rad_s: np.ndarray | None = None
+    time_offset_s: float | None = None
 
     def __post_init__(self):
         self.offset = np.asarray(self.offset, dtype=float).reshape(3)
@@ -68,12 +74,21 @@ class Calibration:
         if with_paper_fields:
             out["sensitivity"] = self.sensitivity.tolist()
             out["alignment_zyz_deg"] = self.alignment_zyz_deg.tolist()
+        if self.gyro_bias_rad_s is not None:
+            out["gyro_bias_rad_s"] = np.asarray(self.gyro_bias_rad_s, dtype=float).tolist()
+        if self.time_offset_s is not None:
+            out["time_offset_s"] = float(self.time_offset_s)
         return out
+
+    def copy(self) -> "Calibration":
+        return copy.deepcopy(self)
 
     @classmethod
     def from_dict(cls, calibration: dict, method: str = "unknown", **kw) -> "Calibration":
         return cls(method, calibration["offset"], calibration["soft_iron"],
-                   calibration.get("alignment", np.eye(3)), **kw)
+                   calibration.get("alignment", np.eye(3)),
+                   gyro_bias_rad_s=calibration.get("gyro_bias_rad_s"),
+                   time_offset_s=calibration.get("time_offset_s"), **kw)
 
     @classmethod
     def identity(cls, offset=(0.0, 0.0, 0.0), scale: float = 1.0) -> "Calibration":

@@ -45,16 +45,27 @@ def rotation_axis_spread(recording: Recording) -> np.ndarray:
     return np.sort(np.linalg.eigvalsh(moment))[::-1]
 
 
-def quality_numbers(recording: Recording, calibration: Calibration) -> dict:
-    m = calibration.apply(recording.mag)
-    norm = np.linalg.norm(m, axis=1)
+def motion_numbers(recording: Recording) -> dict:
+    """What the motion gave, whatever the method: length and rotation."""
     return {
         "samples": len(recording),
         "duration_s": recording.duration,
         "rate_hz": recording.rate_hz,
-        "residual_rms": float(np.sqrt(np.mean((norm - 1.0) ** 2))),
-        "field_norm_spread": float(np.std(norm) / np.mean(norm)),
-        "gaps_percent": gaps_percent(m),
         "rotation_deg": rotation_per_axis_deg(recording).tolist(),
         "rotation_axis_spread": rotation_axis_spread(recording).tolist(),
     }
+
+
+def field_numbers(recording: Recording, calibration: Calibration) -> dict:
+    """How well a calibration explains the readings: norm residual, spread, coverage."""
+    m = calibration.apply(recording.mag)
+    norm = np.linalg.norm(m, axis=1)
+    return {
+        "residual_rms": float(np.sqrt(np.mean((norm - 1.0) ** 2))),
+        "field_norm_spread": float(np.std(norm) / np.mean(norm)),
+        "gaps_percent": gaps_percent(m),
+    }
+
+
+def quality_numbers(recording: Recording, calibration: Calibration) -> dict:
+    return {**motion_numbers(recording), **field_numbers(recording, calibration)}

@@ -89,13 +89,15 @@ class RefinedSettings:
     init_lag_sigma_s: float = 0.02
 
 
-def run_refined(recording: Recording, settings: RefinedSettings = RefinedSettings()) -> Calibration:
+def run_refined(recording: Recording, settings: RefinedSettings = RefinedSettings(),
+                start: Calibration | None = None) -> Calibration:
+    """``start``: the ellipsoid fit of ``recording.mag`` when the caller already has it."""
     gyr = np.ascontiguousarray(recording.gyr)
     mag = np.ascontiguousarray(recording.mag)
     dt = np.concatenate([[0.0], np.diff(recording.time)])
     mag_noise = _noise(settings.mag_noise, mag)
     gyro_noise = _noise(settings.gyro_noise, gyr)
-    start = ellipsoid_calibration(mag)
+    start = start or ellipsoid_calibration(mag)
     room = _room_field(start.apply(mag), settings)
     params, n_gated = _filter_stage(gyr, mag, dt, room, start, mag_noise, gyro_noise, settings)
     params, cov, batch = _batch_stage(gyr, mag, dt, room, params, mag_noise, gyro_noise,
@@ -289,6 +291,7 @@ def _profile_uncertainty(params: np.ndarray, cov: np.ndarray) -> dict:
             "alignment_rotvec_deg": np.degrees(np.sqrt(np.diag(cov_sa[9:, 9:]))).tolist(),
             "offset": sigma[9:12].tolist(),
             "gyro_bias_deg_s": np.degrees(sigma[12:15]).tolist(),
+            "gyro_bias_rad_s": sigma[12:15].tolist(),
             "time_offset_s": float(sigma[15])}
 
 
@@ -298,6 +301,7 @@ def _result(params, cov, batch, rejected, mag_noise, gyro_noise, settings) -> Ca
     return Calibration(
         method="refined", offset=params[9:12], soft_iron=soft_iron, alignment=alignment,
         uncertainty=_profile_uncertainty(params, cov),
+        gyro_bias_rad_s=params[12:15].copy(), time_offset_s=float(params[15]),
         diagnostics={"gyro_bias_rad_s": params[12:15].tolist(),
                      "time_offset_s": float(params[15]),
                      "parameters": dict(zip(PARAMETER_NAMES, params.tolist())),

@@ -1,21 +1,19 @@
-"""``magcal simulate | calibrate | apply | demo``."""
+"""``magcal simulate | calibrate | apply | demo``: thin views over :mod:`magcal.session`.
+
+Heavy modules are imported inside the commands, so that ``magcal --help`` starts fast.
+"""
 
 from __future__ import annotations
 
+import os
 import sys
-import time
 from pathlib import Path
 
-import numpy as np
-
-from ..calibration import METHODS, calibrate
-from ..calibration.model import Calibration
+from ..calibration.methods import METHOD_IDS
 from ..errors import InputError
-from ..profile import build_profile, load_calibration, write_profile
-from ..recording import TIME, load_recording, write_atomic
-from ..sensors import load_sensor
-from ..simulate import MOTIONS, SCENARIOS, Simulator
-from ..validation import print_table2_demo
+
+SCENARIO_NAMES = ("hard", "paper")
+MOTION_NAMES = ("calibration", "single-plane", "static", "validation", "yaw-only")
 
 
 def register(commands) -> None:
@@ -25,20 +23,29 @@ def register(commands) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, metavar="S")
     p.add_argument("--rate", type=float, metavar="HZ")
-    p.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
-    p.add_argument("--motion", choices=sorted(MOTIONS))
+    p.add_argument("--scenario", choices=SCENARIO_NAMES, default="paper")
+    p.add_argument("--motion", choices=MOTION_NAMES)
     p.set_defaults(run=run_simulate)
 
-    p = commands.add_parser("calibrate", help="estimate a calibration profile")
-    p.add_argument("recording", type=Path, metavar="REC.csv")
-    p.add_argument("--method", required=True, choices=METHODS)
+    p = commands.add_parser(
+        "calibrate", help="estimate a calibration profile (one recording, or a set)",
+        description="One recording: -o PROFILE.json. Several (one per unit): -o DIR gets "
+                    "<recording stem>.json per unit and set.json. A calibration whose quality "
+                    "verdict is 'fail' is refused (exit 3) unless --accept-poor.")
+    p.add_argument("recordings", type=Path, nargs="+", metavar="REC.csv")
+    p.add_argument("--method", required=True, choices=METHOD_IDS)
     p.add_argument("--init", choices=("auto", "nominal"), default="auto")
-    p.add_argument("--sensor", metavar="DESC", help="sensor description id or JSON path "
-                   "(default: the paper's unit, kondo-paper)")
-    p.add_argument("-o", "--output", type=Path, required=True, metavar="PROFILE.json")
-    p.add_argument("--unit-id")
-    p.add_argument("--athlete-id")
-    p.add_argument("--segment")
+    p.add_argument("--sensor", metavar="DESC", help="sensor description id or JSON path: the "
+                   "nominal start for --init nominal (default kondo-paper), and the profile's "
+                   "sensor model and unit (default: the recording's metadata lines)")
+    p.add_argument("-o", "--output", type=Path, required=True, metavar="PROFILE.json|DIR")
+    p.add_argument("--accept-poor", action="store_true",
+                   help="write a calibration whose quality verdict is 'fail' (verdict included)")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
+                   help="recordings calibrated in parallel (default: all cores)")
+    p.add_argument("--unit-id", help="overrides the recording's unit_id")
+    p.add_argument("--athlete-id", help="overrides the recording's athlete_id")
+    p.add_argument("--segment", help="overrides the recording's segment")
     p.set_defaults(run=run_calibrate)
 
     p = commands.add_parser("apply", help="apply a profile: calibrated body-frame field")
@@ -49,45 +56,148 @@ def register(commands) -> None:
 
     p = commands.add_parser("demo", help="the whole pipeline on simulated data (paper's Tables)")
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
+    p.add_argument("--scenario", choices=SCENARIO_NAMES, default="paper")
     p.set_defaults(run=run_demo)
 
 
+# -- simulate ---------------------------------------------------------------------------------
+
 def run_simulate(args) -> int:
+    from ..outputs import check_writable, write_together
+    from ..simulate import SCENARIOS, Simulator
+
+    outputs = [check_writable(args.out, "recording")]
+    if args.truth:
+        outputs.append(check_writable(args.truth, "truth file"))
     config = SCENARIOS[args.scenario].with_overrides(
         duration_s=args.duration, rate_hz=args.rate, motion=args.motion)
     if config.duration_s <= 0 or config.rate_hz <= 0:
         raise InputError("--duration and --rate must be positive")
     sim = Simulator(config, args.seed)
     recording = sim.recording()
-    recording.save(args.out)
+    files = {args.out: recording.to_csv_text()}
     if args.truth:
-        sim.truth.save(args.truth)
+        files[args.truth] = sim.truth.to_json()
+    write_together(files)  # both files or neither
     print(f"wrote {args.out}: {len(recording)} samples, {config.duration_s:g} s at "
           f"{config.rate_hz:g} Hz (scenario {args.scenario}, motion {config.motion}, "
           f"seed {args.seed})" + (f"; truth in {args.truth}" if args.truth else ""))
     return 0
 
 
+# -- calibrate --------------------------------------------------------------------------------
+
+def _overrides(args) -> dict:
+    """What the command line says about the unit and subject (wins over the metadata)."""
+    given = {"unit_id": args.unit_id, "athlete_id": args.athlete_id, "segment": args.segment}
+    if args.sensor:
+        from ..sensors import load_sensor
+
+        sensor = load_sensor(args.sensor)
+        given.update(model=sensor.model, mag_unit=sensor.mag_unit)
+    return {k: v for k, v in given.items() if v}
+
+
 def run_calibrate(args) -> int:
-    recording = load_recording(args.recording)
-    sensor = load_sensor(args.sensor)
-    started = time.perf_counter()
-    result = calibrate(recording, args.method, init=args.init, sensor=sensor)
-    elapsed = time.perf_counter() - started
-    unit_id = args.unit_id or recording.meta.get("unit_id", "")
-    doc = build_profile(
-        result, recording_path=args.recording,
-        sensor={"unit_id": unit_id, "model": sensor.model,
-                "mag_unit": recording.meta.get("mag_unit", sensor.mag_unit)},
-        subject={"athlete_id": args.athlete_id, "segment": args.segment})
-    write_profile(doc, args.output)
-    print(describe(result))
-    print(f"{result.method}: {len(recording)} samples in {elapsed:.2f} s; wrote {args.output}")
+    if len(args.recordings) > 1 or args.output.is_dir():
+        return _calibrate_set(args)
+    from ..outputs import check_writable
+    from ..profile import write_profile
+    from ..session import Session, refusal_of
+
+    check_writable(args.output, "profile")
+    overrides = _overrides(args)
+    session = Session.open(args.recordings[0], overrides)
+    result = session.run([args.method], init=args.init, sensor=args.sensor).results[args.method]
+    if result.calibration is not None:
+        print(describe(session))
+    refusal = refusal_of(result, args.accept_poor)
+    if refusal:
+        from ..errors import CalibrationRefused
+
+        raise CalibrationRefused(f"{result.info.label} refused: {refusal}",
+                                 cause=result.cause or "quality-fail")
+    write_profile(session.profile(args.method), args.output)
+    print(f"{result.info.label}: {len(session.recording)} samples in {result.elapsed_s:.2f} s; "
+          f"verdict {result.verdict}; wrote {args.output}")
     return 0
 
 
+def _calibrate_set(args) -> int:
+    from ..errors import CalibrationRefused
+    from ..outputs import check_writable
+    from ..session import UnitJob, calibrate_set
+
+    if args.jobs < 1:
+        raise InputError("--jobs must be 1 or more")
+    folder = args.output
+    if not folder.is_dir():
+        check_writable(folder, "output folder")
+        folder.mkdir()
+    set_path = check_writable(folder / "set.json", "profile set")
+    stems = [_stem(path) for path in args.recordings]
+    duplicated = sorted({s for s in stems if stems.count(s) > 1})
+    if duplicated:
+        raise InputError(f"recordings with the same name ({', '.join(duplicated)}) would write "
+                         "the same profile: rename them")
+    overrides = tuple(_overrides(args).items())
+    jobs = [UnitJob(path, folder / f"{stem}.json", args.method, args.init, args.sensor,
+                    overrides, args.accept_poor)
+            for path, stem in zip(args.recordings, stems)]
+    doc = calibrate_set(jobs, set_path, workers=args.jobs)
+    for entry in doc["profiles"]:
+        unit = entry["unit_id"] or entry["recording"]
+        outcome = (f"refused: {entry['refused']}" if entry["refused"] else
+                   f"verdict {entry['verdict']}, wrote {folder / entry['profile']}")
+        print(f"{unit}: {outcome}")
+    refused = [e for e in doc["profiles"] if e["refused"]]
+    print(f"wrote {set_path}: {len(jobs) - len(refused)} of {len(jobs)} units calibrated")
+    if refused:
+        raise CalibrationRefused(f"{len(refused)} of {len(jobs)} units refused (listed in "
+                                 f"{set_path}); the others were written", cause="set-refusals")
+    return 0
+
+
+def _stem(path: Path) -> str:
+    name = path.name
+    for suffix in (".csv.gz", ".csv"):
+        if name.endswith(suffix):
+            return name[: -len(suffix)]
+    return path.stem
+
+
+def describe(session) -> str:
+    """Table 1 for the methods run, each method's checks, verdict and the recommendation."""
+    columns = {m: r.info.label for m, r in session.results.items() if r.calibration}
+    lines = [table1_text(session.table1(), columns), ""]
+    for result in session.results.values():
+        if result.calibration is None:
+            continue
+        lines.append(f"quality of {result.info.label}: verdict {result.verdict}")
+        lines += [f"  {c['verdict']:<5} {c['message']}" for c in result.checks]
+    return "\n".join(lines)
+
+
+def table1_text(rows, columns: dict[str, str], width: int = 22) -> str:
+    """The paper's Table 1 as text: one row per parameter, one column per calibration."""
+    out = ["parameter".ljust(16) + "".join(name.rjust(width) for name in columns.values())]
+    for row in rows:
+        texts = row.texts()
+        out.append(f"{row.label} ({row.unit})".ljust(16)
+                   + "".join(texts[key].replace("\u00b1", "+-").rjust(width) for key in columns))
+    return "\n".join(out)
+
+
+# -- apply ------------------------------------------------------------------------------------
+
 def run_apply(args) -> int:
+    import numpy as np
+
+    from ..outputs import check_writable, write_atomic
+    from ..profile import load_calibration
+    from ..recording import TIME, load_recording
+
+    check_writable(args.output)
     calibration = load_calibration(args.profile)
     recording = load_recording(args.recording, check_sampling=False)
     field = calibration.apply(recording.mag)
@@ -99,87 +209,43 @@ def run_apply(args) -> int:
     return 0
 
 
-def describe(cal: Calibration) -> str:
-    """Parameters with 1-sigma and the quality numbers, as a short text block."""
-    sigma = cal.uncertainty
-    lines = [f"method {cal.method}"]
-    for name, values in (("sensitivity", cal.sensitivity), ("offset", cal.offset)):
-        lines.append(f"  {name:<12}" + "".join(_pm(v, sigma.get(name), i)
-                                              for i, v in enumerate(values)))
-    if cal.estimates_alignment:
-        lines.append("  zyz (deg)   " + "".join(_pm(v, sigma.get("alignment_zyz_deg"), i)
-                                             for i, v in enumerate(cal.alignment_zyz_deg)))
-    q = cal.quality
-    if q:
-        lines.append(f"  quality     residual {100 * q['residual_rms']:.2f} % of field, "
-                     f"norm spread {100 * q['field_norm_spread']:.2f} %, "
-                     f"gaps {q['gaps_percent']:.0f} %, rotation x/y/z "
-                     + "/".join(f"{r:.0f}" for r in q["rotation_deg"]) + " deg")
-    return "\n".join(lines)
-
-
-def _pm(value, sigmas, i) -> str:
-    return f"{value:>10.3f}" + (f" +-{sigmas[i]:<8.3f}" if sigmas else " " * 11)
-
-
-# --- demo ------------------------------------------------------------------------------
-
-PAPER_ROWS = [("Gx", "sensitivity", 0), ("Gy", "sensitivity", 1), ("Gz", "sensitivity", 2),
-              ("Bx", "offset", 0), ("By", "offset", 1), ("Bz", "offset", 2),
-              ("phi", "alignment_zyz_deg", 2), ("theta", "alignment_zyz_deg", 1),
-              ("psi", "alignment_zyz_deg", 0)]
-
-
-def table1(columns: dict[str, Calibration]) -> str:
-    """The paper's Table 1 analogue: one row per parameter, one column per calibration."""
-    width = 22
-    out = ["parameter".ljust(10) + "".join(name.rjust(width) for name in columns)]
-    for label, key, i in PAPER_ROWS:
-        cells = []
-        for cal in columns.values():
-            value = getattr(cal, key)[i]
-            sigma = cal.uncertainty.get(key)
-            if key == "alignment_zyz_deg" and not cal.estimates_alignment:
-                cells.append("-".rjust(width))
-                continue
-            text = f"{value:.3f}" + (f" +-{sigma[i]:.3f}" if sigma else "")
-            cells.append(text.rjust(width))
-        out.append(label.ljust(10) + "".join(cells))
-    return "\n".join(out)
-
+# -- demo -------------------------------------------------------------------------------------
 
 def run_demo(args) -> int:
+    import numpy as np
+
     from ..accuracy import direction_error_summary
+    from ..calibration.model import Calibration
+    from ..sensors import load_sensor
+    from ..session import Session, table1_rows
+    from ..simulate import SCENARIOS, Simulator
+    from ..validation import print_table2_demo
 
     sensor = load_sensor()
     sim = Simulator(SCENARIOS[args.scenario], args.seed)
     recording = sim.recording()
     truth = Calibration.from_dict(sim.truth.calibration_dict(), method="truth")
-    nominal = Calibration("nominal", sensor.nominal_offset, np.diag(sensor.nominal_sensitivity))
     print(f"magcal demo: simulated calibration motion, {recording.duration:.0f} s at "
           f"{recording.rate_hz:.0f} Hz (scenario {args.scenario}, seed {args.seed})\n")
-    results = {}
-    for method in METHODS:
-        started = time.perf_counter()
-        results[method] = calibrate(recording, method, init="auto", sensor=sensor)
-        results[method].diagnostics["elapsed_s"] = time.perf_counter() - started
+    session = Session(recording).run(METHOD_IDS)
+    nominal = Calibration("nominal", sensor.nominal_offset, np.diag(sensor.nominal_sensitivity))
+    columns = {"nominal": nominal, **session.calibrations, "truth": truth}
+    labels = {"nominal": "without compensation",
+              **{m: session.results[m].info.label for m in session.calibrations}, "truth": "truth"}
     print("Table 1 analogue: estimated magnetometer parameters (+- 1 sigma); Z-Y-Z angles in "
           "degrees.\nNear theta = 0 only psi + phi is determined, hence their large sigmas.")
-    print(table1({"without compensation": nominal, "method 1": results["1"],
-                  "method 2": results["2"], "ellipsoid": results["ellipsoid"],
-                  "truth": truth}))
+    print(table1_text(table1_rows(columns), labels))
     print("\nDirection error of the calibrated field over 2000 directions (deg):")
-    for method, cal in results.items():
-        err = direction_error_summary(cal, truth)
-        print(f"  {cal.method:<10} median {err['median_deg']:6.3f}   max {err['max_deg']:6.3f}"
-              f"   ({cal.diagnostics['elapsed_s']:.2f} s)")
-    _demo_table2(sim, results, args.seed)
-    return 0
-
-
-def _demo_table2(sim: Simulator, results: dict[str, Calibration], seed: int) -> None:
-    """Table 2 analogue on a second, different motion of the same simulated unit."""
-    print()
-    print_table2_demo({f"method {m}": results[m] for m in ("1", "2")}, sim.config,
-                      seed=seed + 100)
+    for method, result in session.results.items():
+        if result.calibration is None:
+            print(f"  {result.info.label:<10} refused: {result.refusal}")
+            continue
+        err = direction_error_summary(result.calibration, truth)
+        print(f"  {result.info.label:<10} median {err['median_deg']:6.3f}   max "
+              f"{err['max_deg']:6.3f}   ({result.elapsed_s:.2f} s, verdict {result.verdict})")
+    print(f"\nrecommended: {session.recommendation().reason}\n")
+    print_table2_demo({session.results[m].info.label: session.calibrations[m]
+                       for m in ("1", "2") if m in session.calibrations},
+                      sim.config, seed=args.seed + 100)
     sys.stdout.flush()
+    return 0
