@@ -15,6 +15,7 @@ from magcal.errors import InputError
 from magcal.profile import read_profile
 
 from . import settings, tasks
+from .import_dialog import show_import_dialog
 from .pages.base import Context
 from .pages.compute import ComputePage
 from .pages.connect import ConnectPage
@@ -121,6 +122,7 @@ class MainWindow(QMainWindow):
         file = bar.addMenu("&File")
         self._action(file, "&Open recording...", self._open_recording_dialog,
                      QKeySequence.StandardKey.Open)
+        self._action(file, "&Import...", lambda: show_import_dialog(self), "Ctrl+I")
         self._action(file, "Save recording &as...", self._save_recording_dialog,
                      QKeySequence.StandardKey.SaveAs)
         self._action(file, "Open &profile...", self._open_profile_dialog, "Ctrl+P")

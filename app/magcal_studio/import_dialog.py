@@ -1,0 +1,186 @@
+"""File > Import: lab exports (Xsens MT Manager, delimited text) to recordings.
+
+The dialog only collects choices; :func:`magcal.formats.importer.import_files` (the same
+code as ``magcal import``) reads, checks and writes, on a worker. Afterwards the imported
+recordings are listed and one can be opened for an offline session.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from PySide6.QtCore import Signal
+from PySide6.QtWidgets import (
+    QComboBox,
+    QDialog,
+    QDialogButtonBox,
+    QFileDialog,
+    QFormLayout,
+    QHBoxLayout,
+    QLabel,
+    QLineEdit,
+    QListWidget,
+    QPushButton,
+    QVBoxLayout,
+    QWidget,
+)
+
+from magcal.formats.importer import import_files
+
+FORMATS = (("xsens", "Xsens MT Manager export (.txt)"),
+           ("columns", "Delimited text with a column map (.csv, .txt)"))
+DELIMITERS = (("", "from the header"), ("comma", "comma"), ("semicolon", "semicolon"),
+              ("tab", "tab"))
+MAP_HINT = "time=t:ms,gyr=gx,gy,gz:deg/s,acc=ax,ay,az:g,mag=mx,my,mz:uT  (or a .json file)"
+
+
+def import_job(files, source_format, folder, column_map, delimiter, segments, progress,
+               cancelled) -> list[tuple[str, str]]:
+    """(recording path, what the import did) per input; runs on a worker."""
+    progress(5, f"reading {len(files)} file(s)")
+    written = import_files(files, source_format, folder, column_map=column_map or None,
+                           delimiter=delimiter or None, segments=segments)
+    progress(100, "done")
+    return [(str(path), result.describe()) for result, path in written]
+
+
+def parse_segments(text: str) -> list[str]:
+    """``pelvis`` or ``00B421AF=pelvis, 00B421E6=tibia_r`` as the CLI's --segment items."""
+    return [item.strip() for item in text.replace(";", ",").split(",") if item.strip()]
+
+
+class ImportDialog(QDialog):
+    open_requested = Signal(str)
+
+    def __init__(self, jobs, parent: QWidget | None = None):
+        super().__init__(parent)
+        self.setWindowTitle("Import recordings")
+        self.jobs = jobs
+        self.outcome = ""  # "", "imported" or "failed" (tests wait on it)
+        self.format = QComboBox()
+        for key, label in FORMATS:
+            self.format.addItem(label, key)
+        self.files = QLineEdit(placeholderText="one export, or all files of a take")
+        self.column_map = QLineEdit(placeholderText=MAP_HINT)
+        self.delimiter = QComboBox()
+        for key, label in DELIMITERS:
+            self.delimiter.addItem(label, key)
+        self.segments = QLineEdit(placeholderText="pelvis, or 00B421AF=pelvis, 00B421E6=tibia_r")
+        self.folder = QLineEdit(placeholderText="folder for the recordings (<unit id>.csv)")
+        self.status = QLabel(wordWrap=True)
+        self.written = QListWidget()
+        self._build()
+        self.format.currentIndexChanged.connect(self._format_changed)
+        self._format_changed()
+
+    def _build(self) -> None:
+        form = QFormLayout()
+        form.addRow("Format", self.format)
+        form.addRow("Files", self._with_button(self.files, "Choose...", self._choose_files))
+        form.addRow("Column map", self._with_button(self.column_map, "Map file...",
+                                                    self._choose_map))
+        form.addRow("Delimiter", self.delimiter)
+        form.addRow("Segments", self.segments)
+        form.addRow("Output folder", self._with_button(self.folder, "Choose...",
+                                                       self._choose_folder))
+        buttons = QDialogButtonBox()
+        self.import_button = buttons.addButton("&Import", QDialogButtonBox.ButtonRole.ApplyRole)
+        self.open_button = buttons.addButton("&Open selected",
+                                             QDialogButtonBox.ButtonRole.AcceptRole)
+        buttons.addButton(QDialogButtonBox.StandardButton.Close)
+        self.import_button.clicked.connect(self.start_import)
+        self.open_button.clicked.connect(self._open_selected)
+        self.open_button.setEnabled(False)
+        buttons.rejected.connect(self.reject)
+        layout = QVBoxLayout(self)
+        layout.addLayout(form)
+        layout.addWidget(self.status)
+        layout.addWidget(self.written, 1)
+        layout.addWidget(buttons)
+
+    @staticmethod
+    def _with_button(line: QLineEdit, text: str, slot) -> QWidget:
+        row = QWidget()
+        layout = QHBoxLayout(row)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addWidget(line, 1)
+        button = QPushButton(text)
+        button.clicked.connect(slot)
+        layout.addWidget(button)
+        return row
+
+    def _format_changed(self) -> None:
+        columns = self.format.currentData() == "columns"
+        self.column_map.setEnabled(columns)
+        self.delimiter.setEnabled(columns)
+
+    def _choose_files(self) -> None:
+        paths, _ = QFileDialog.getOpenFileNames(self, "Exports to import", "",
+                                                "Exports (*.txt *.csv *.tsv);;All files (*)")
+        if paths:
+            self.files.setText("; ".join(paths))
+            if not self.folder.text():
+                self.folder.setText(str(Path(paths[0]).parent / "imported"))
+
+    def _choose_map(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Column map", "", "JSON (*.json)")
+        if path:
+            self.column_map.setText(path)
+
+    def _choose_folder(self) -> None:
+        path = QFileDialog.getExistingDirectory(self, "Output folder")
+        if path:
+            self.folder.setText(path)
+
+    def file_list(self) -> list[str]:
+        return [p.strip() for p in self.files.text().split(";") if p.strip()]
+
+    def start_import(self):
+        if not self.file_list() or not self.folder.text().strip():
+            self._show("choose the files to import and an output folder", failed=True)
+            return None
+        self.import_button.setEnabled(False)
+        self.outcome = ""
+        self._show("importing...")
+        columns = self.format.currentData() == "columns"
+        return self.jobs.start(
+            import_job, self.file_list(), self.format.currentData(), self.folder.text().strip(),
+            self.column_map.text().strip() if columns else None,
+            self.delimiter.currentData() if columns else None,
+            parse_segments(self.segments.text()),
+            on={"finished": self._imported, "failed": self._failed})
+
+    def _imported(self, written: list[tuple[str, str]]) -> None:
+        self.import_button.setEnabled(True)
+        self.written.clear()
+        for path, summary in written:
+            self.written.addItem(f"{path}  ({summary})")
+        self.written.setCurrentRow(0)
+        self.open_button.setEnabled(True)
+        self._written_paths = [path for path, _ in written]
+        self.outcome = "imported"
+        self._show(f"imported {len(written)} recording(s); select one and open it to "
+                   "calibrate offline")
+
+    def _failed(self, message: str) -> None:
+        self.import_button.setEnabled(True)
+        self._show(message, failed=True)
+        self.outcome = "failed"
+
+    def _open_selected(self) -> None:
+        row = self.written.currentRow()
+        if row >= 0:
+            self.open_requested.emit(self._written_paths[row])
+            self.accept()
+
+    def _show(self, text: str, failed: bool = False) -> None:
+        self.status.setText(text)
+        self.status.setProperty("failed", failed)
+
+
+def show_import_dialog(window) -> ImportDialog:
+    """File > Import: the dialog, opening a chosen recording in ``window``."""
+    dialog = ImportDialog(window.context.jobs, window)
+    dialog.open_requested.connect(window.open_recording)
+    dialog.show()
+    return dialog

@@ -1,0 +1,67 @@
+"""File > Import: the dialog runs the core importer on a worker and offers the result."""
+
+from __future__ import annotations
+
+import pytest
+
+from magcal.cli import main
+from magcal.recording import load_recording
+from magcal_studio.import_dialog import ImportDialog
+from magcal_studio.workers import JobRunner
+from tests.test_lab_formats import new_header, write_mt_export
+
+
+@pytest.fixture
+def take_files(tmp_path):
+    files = []
+    for seed, device in enumerate(("00B421AF", "00B421E6")):
+        main(["simulate", str(tmp_path / f"s{seed}.csv"), "--duration", "5", "--seed",
+              str(seed)])
+        files.append(write_mt_export(tmp_path / f"walk-000_{device}.txt",
+                                     load_recording(tmp_path / f"s{seed}.csv"),
+                                     comments=new_header(device)))
+    return files
+
+
+def test_import_dialog_imports_a_take_and_opens_one(qtbot, tmp_path, take_files):
+    dialog = ImportDialog(JobRunner())
+    qtbot.addWidget(dialog)
+    dialog.files.setText("; ".join(str(f) for f in take_files))
+    dialog.segments.setText("00B421AF=pelvis, 00B421E6=tibia_r")
+    dialog.folder.setText(str(tmp_path / "imported"))
+    assert not dialog.column_map.isEnabled()       # MT Manager exports name their columns
+    dialog.start_import()
+    qtbot.waitUntil(lambda: dialog.outcome == "imported", timeout=20000)
+    assert dialog.written.count() == 2
+    assert load_recording(tmp_path / "imported" / "00B421E6.csv").meta["segment"] == "tibia_r"
+    with qtbot.waitSignal(dialog.open_requested) as opened:
+        dialog.written.setCurrentRow(1)
+        dialog.open_button.click()
+    assert opened.args == [str(tmp_path / "imported" / "00B421E6.csv")]
+
+
+def test_import_dialog_shows_why_a_file_is_refused(qtbot, tmp_path):
+    main(["simulate", str(tmp_path / "rec.csv"), "--duration", "5"])
+    dialog = ImportDialog(JobRunner())
+    qtbot.addWidget(dialog)
+    dialog.files.setText(str(tmp_path / "rec.csv"))
+    dialog.folder.setText(str(tmp_path / "out"))
+    dialog.start_import()
+    qtbot.waitUntil(lambda: dialog.outcome == "failed", timeout=20000)
+    assert "not an MT Manager export" in dialog.status.text()
+    assert not (tmp_path / "out").exists()
+    dialog.format.setCurrentIndex(1)                # delimited text: the map is asked for
+    assert dialog.column_map.isEnabled()
+    dialog.start_import()
+    qtbot.waitUntil(lambda: dialog.outcome == "failed" and "--map" in dialog.status.text(),
+                    timeout=20000)
+
+
+def test_file_menu_opens_the_import_dialog(make_window, qtbot):
+    window = make_window()
+    file_menu = window.menuBar().actions()[0].menu()
+    action = next(a for a in file_menu.actions() if a.text() == "&Import...")
+    action.trigger()
+    dialog = window.findChild(ImportDialog)
+    assert dialog is not None and dialog.isVisible()
+    dialog.close()
