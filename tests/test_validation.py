@@ -1,6 +1,7 @@
 """Table 2 validation: BROAD error metrics, heading-offset removal, reports, the command."""
 
 import json
+from xml.etree import ElementTree
 
 import numpy as np
 import pytest
@@ -11,10 +12,12 @@ from magcal.cli import main
 from magcal.geometry import rotation_from_euler_deg, wxyz
 from magcal.profile import build_profile, write_profile
 from magcal.simulate import SimulationConfig, simulate
-from magcal.validation import (error_angles, heading_offset, moving_mask,
-                               print_table2_demo, remove_heading_offset, validation_table)
+from magcal.validation import (GYRO_ONLY, RAW_FUSION, error_angles, fusion_name, heading_offset,
+                               moving_mask, print_table2_demo, remove_heading_offset,
+                               validation_table)
 
 CONFIG = SimulationConfig(motion="validation", duration_s=30)
+SVG = "{http://www.w3.org/2000/svg}"
 
 
 def quat(roll, pitch, yaw):
@@ -158,9 +161,28 @@ def test_validate_command_refuses_a_corrupt_profile(files, tmp_path, capsys, con
     assert len(err.splitlines()) == 1 and "bad.json" in err
 
 
-def test_validate_command_plot(files, tmp_path, capsys):
-    pytest.importorskip("pyqtgraph")
+def test_validate_command_plot_writes_the_svg_figure(files, tmp_path, capsys):
     recording, _, profile = files
-    out = tmp_path / "figs.png"
+    out = tmp_path / "figs.svg"
     assert main(["validate", str(recording), "--profile", str(profile), "--plot", str(out)]) == 0
-    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
+    svg = ElementTree.parse(out).getroot()
+    texts = [t.text for t in svg.iter(f"{SVG}text")]
+    estimators = [GYRO_ONLY, RAW_FUSION, fusion_name("truth.json (truth)")]
+    assert all(name in texts for name in [*estimators, "reference"])
+    # one line per estimator and the reference in each of roll, pitch and yaw
+    assert len(list(svg.iter(f"{SVG}polyline"))) >= 3 * (len(estimators) + 1)
+    assert f"Plot written to {out}." in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", ["figs.png", "figs.pdf", "missing/figs.svg"])
+def test_validate_plot_path_is_refused_before_computing(files, tmp_path, capsys, monkeypatch,
+                                                        name):
+    import magcal.cli.posture as posture_cli
+    recording, _, profile = files
+    monkeypatch.setattr(posture_cli, "validation_table", lambda *a, **k: pytest.fail("computed"))
+    out = tmp_path / name
+    assert main(["validate", str(recording), "--profile", str(profile), "--plot", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(out.name) in err
+    assert ("SVG" in err) != name.startswith("missing")
+    assert not out.exists()

@@ -14,8 +14,7 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import QObject, QTimer, Signal
 
-from magcal.device.acquisition import Acquisition, AcquisitionStats, Samples
-from magcal.device.protocols import sensor_for_protocol
+from magcal.device import Acquisition, AcquisitionStats, Samples, sensor_for_protocol
 from magcal.errors import InputError
 from magcal.recording import Recording
 from magcal.sensors import SensorDescription

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 from ..errors import InputError
+from ..outputs import check_writable, write_atomic
 from ..posture import VQF_VARIANTS, fuse_vqf, integrate_gyro
 from ..profile import load_calibration
 from ..recording import load_recording
@@ -45,8 +45,8 @@ def register(commands) -> None:
                           help="a profile to validate (repeat for several)")
     _fusion_options(validate, rejection_default=False)
     validate.add_argument("--json", action="store_true", help="machine-readable output")
-    validate.add_argument("--plot", type=Path, metavar="OUT.png",
-                          help="draw roll, pitch, yaw over time (needs PySide6 and pyqtgraph)")
+    validate.add_argument("--plot", type=Path, metavar="OUT.svg",
+                          help="draw roll, pitch, yaw over time against the reference (SVG)")
     validate.set_defaults(run=run_validate)
 
 
@@ -82,7 +82,8 @@ def run_posture(args) -> int:
 
 
 def run_validate(args) -> int:
-    plot = _plot_function() if args.plot else None
+    if args.plot:
+        _check_plot_path(args.plot)
     calibrations = {}
     for path in args.profile:
         calibration = load_calibration(path)
@@ -90,23 +91,21 @@ def run_validate(args) -> int:
     recording = load_recording(args.recording)
     report = validation_table(recording, calibrations, mag_rejection=args.mag_rejection,
                               variant=args.variant)
-    if plot is not None:
+    if args.plot:
         if not report.rows:
             raise InputError(f"{recording.name} has no reference orientation to plot against: "
                              "drop --plot")
-        plot(report, args.plot)
+        from ..svgplot import validation_svg
+
+        write_atomic(args.plot, validation_svg(report))
         report.notes.append(f"Plot written to {args.plot}.")
     print(report.to_json() if args.json else report.to_text())
     return 0
 
 
-def _plot_function():
-    """The Qt plotting helper, imported only for --plot (magcal itself never imports Qt)."""
-    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
-    try:
-        from magcal_studio.report_plot import save_validation_plot
-    except ImportError as exc:
-        raise InputError(f"--plot needs PySide6 and pyqtgraph ({exc.name or exc} could not be "
-                         "imported): pip install 'magcal[gui]', or drop --plot") from None
-    return save_validation_plot
+def _check_plot_path(path: Path) -> None:
+    """Before any computation: an SVG file name in a folder that can be written."""
+    if path.suffix.lower() != ".svg":
+        raise InputError(f"--plot writes SVG only: name the file OUT.svg, not {path.name} "
+                         "(PNG and PDF figures come from magcal-studio's session report)")
+    check_writable(path, "plot")

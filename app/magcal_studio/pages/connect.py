@@ -7,7 +7,7 @@ from PySide6.QtWidgets import (QComboBox, QFormLayout, QHBoxLayout, QLabel, QPus
                                QToolButton)
 from serial.tools import list_ports
 
-from magcal.device.protocols import PROTOCOLS
+from magcal.device import PROTOCOLS
 from magcal.errors import InputError
 from magcal.sensors import DEFAULT_SENSOR, available_sensors, load_sensor
 

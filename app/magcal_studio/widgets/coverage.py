@@ -8,8 +8,8 @@ from PySide6.QtCore import QPointF, QRectF, Qt
 from PySide6.QtGui import QPainter, QPalette, QPen
 from PySide6.QtWidgets import QSizePolicy, QWidget
 
-from magcal.calibration.quality import N_REGIONS
 from magcal.geometry import fibonacci_sphere
+from magcal.guidance import N_REGIONS
 
 from .theme import palette_colour, state_colour
 

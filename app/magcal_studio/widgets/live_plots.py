@@ -13,7 +13,7 @@ import pyqtgraph as pg
 from PySide6.QtCore import QEvent, QObject, QTimer
 from PySide6.QtWidgets import QDoubleSpinBox, QVBoxLayout, QWidget
 
-from magcal.device.acquisition import Samples
+from magcal.device import Samples
 
 from .theme import AXIS_PENS, align_left_axes
 
