@@ -217,8 +217,8 @@ def _start_all(units: list[Acquisition]) -> None:
             acq.start()
         except InputError:
             for started in units[:index]:
+                started.discard_recording()  # first: stopping would write what it holds
                 started.stop()
-                started.discard_recording()
             raise
 
 

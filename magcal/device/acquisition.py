@@ -59,7 +59,7 @@ from .writer import RecordingWriter
 READ_TIMEOUT_S = 0.1
 STALL_S = 0.5
 BUFFER_COLUMNS = 11  # time_s, gyr(3), acc(3), mag(3), arrival
-IDENTIFY_WAIT_S = 1.5  # longer than the emulator's identification interval (1 s)
+IDENTIFY_WAIT_S = 1.2  # over twice the emulator's identification interval (0.5 s)
 MAX_CHUNK = 65536
 
 

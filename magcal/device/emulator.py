@@ -17,7 +17,7 @@ bias, mounting (heading, lever arm) and motion timing, so that several emulated 
 side are distinguishable and each has its own truth (:attr:`EmulatedUnit.truth`). The unit
 identifies itself in the stream every ``ID_INTERVAL_S`` (``unit_id``, default
 ``SIM-<seed>``; see :mod:`magcal.device.protocols`), so a recorder joining at any time learns
-who it is.
+who it is within that time (socket: also first thing to each new client).
 
 Faults, each drawn per frame from a seeded generator: ``garbage`` (a burst of line noise before
 the frame), ``drop`` (the frame is not sent; binary-v1's ``seq`` still advances, as on a unit
@@ -48,7 +48,7 @@ from ..simulate import SCENARIOS, SimulationConfig, Simulator
 from .protocols import Encoder, make_encoder, sensor_for_protocol
 
 DRAIN_TIMEOUT_S = 1.0  # at the end, wait this long for a reader to take what was sent
-ID_INTERVAL_S = 1.0    # the unit repeats its identification this often
+ID_INTERVAL_S = 0.5    # the unit repeats its identification this often
 TRANSPORTS = ("pty", "socket")
 TRANSPORT_ENV = "MAGCAL_EMULATOR_TRANSPORT"
 LOOPBACK = "127.0.0.1"  # the socket transport serves this address only
@@ -233,7 +233,7 @@ class EmulatedUnit:
         self._streaming = threading.Event()
         self._thread: threading.Thread | None = None
         self._link = (_PtyLink(Path(link) if link else None) if self.transport == "pty"
-                      else _SocketLink(tcp_port))
+                      else _SocketLink(tcp_port, greeting=self._identification))
         self._next_id = 0.0
         self.port = ""
 
@@ -405,13 +405,15 @@ class _PtyLink:
 
 
 class _SocketLink:
-    """A TCP server on the loopback address; one client at a time, accepted as it comes."""
+    """A TCP server on the loopback address; one client at a time, accepted as it comes and
+    greeted with ``greeting`` (the unit's identification) before anything else."""
 
-    def __init__(self, tcp_port: int = 0):
+    def __init__(self, tcp_port: int = 0, greeting: bytes = b""):
         if not 0 <= int(tcp_port) <= 65535:
             raise InputError(f"--tcp-port {tcp_port} is not a TCP port: use 1..65535 or 0 "
                              "(any free port)")
         self.tcp_port = int(tcp_port)
+        self.greeting = greeting
         self._server: socket.socket | None = None
         self._client: socket.socket | None = None
 
@@ -444,6 +446,11 @@ class _SocketLink:
             return None
         client.setblocking(False)
         client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        try:
+            client.send(self.greeting)  # a few bytes into an empty send buffer
+        except OSError:
+            client.close()
+            return None
         self._client = client
         return client
 
