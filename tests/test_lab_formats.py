@@ -273,7 +273,7 @@ def test_unwritable_output_refused_before_reading(tmp_path, capsys):
     assert status == 2 and "cannot write" in err and "does-not-exist" not in err
     status, _, err = run(capsys, "import", tmp_path / "a.txt", tmp_path / "b.txt", "--from",
                          "xsens", "-o", tmp_path / "no" / "folder")
-    assert status == 2 and "cannot create output folder" in err
+    assert status == 2 and "cannot write the output folder" in err
     assert not (tmp_path / "no").exists()
 
 

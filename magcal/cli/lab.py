@@ -24,9 +24,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..formats import IMPORT_FORMATS
-from ..formats.common import check_output_file
 from ..formats.importer import import_files
 from ..formats.opensense import common_time_base, write_sto
+from ..outputs import check_writable
 from ..posture import fuse_vqf, integrate_gyro
 from ..profile import calibration_from_profile, read_profile
 from ..recording import load_recording
@@ -88,7 +88,7 @@ def run_posture_opensense(args) -> int:
     if args.profile and args.no_mag:
         raise InputError("--profile calibrates the magnetometer that --no-mag switches off: "
                          "drop one of them")
-    check_output_file(args.output)
+    check_writable(args.output)
     recordings = [load_recording(path) for path in args.recording]
     calibrations = pair_profiles(recordings, list(args.profile or []))
     names, notes = column_names(recordings)

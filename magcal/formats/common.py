@@ -11,13 +11,13 @@ always loads. Nothing is written before every input has been read.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
+from ..outputs import check_writable
 from ..recording import Recording, check_regular_sampling
 
 RECORDING_SUFFIXES = (".csv", ".csv.gz")
@@ -105,29 +105,13 @@ def is_recording_path(path: Path) -> bool:
     return path.name.lower().endswith(RECORDING_SUFFIXES)
 
 
-def check_output_file(path: Path) -> None:
-    """An output file that cannot be written is bad input, found before any work starts."""
-    path = Path(path)
-    if path.is_dir():
-        raise InputError(f"output {path} is a folder: name a file")
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise InputError(f"cannot write {path}: folder {folder} does not exist; create it first")
-    if not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise InputError(f"cannot write {path}: permission denied; choose a writable path")
-
-
 def check_output_folder(path: Path) -> None:
-    """A folder output: existing and writable, or creatable (its parent exists)."""
+    """A folder output: existing and writable, or creatable (its parent is writable)."""
     path = Path(path)
-    if path.exists():
-        if not path.is_dir():
-            raise InputError(f"output {path} exists and is not a folder: name a folder "
-                             "for several recordings")
-        if not os.access(path, os.W_OK):
-            raise InputError(f"cannot write into {path}: permission denied")
-        return
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir() or not os.access(parent, os.W_OK):
-        raise InputError(f"cannot create output folder {path}: {parent} does not exist or "
-                         "is not writable")
+    if path.exists() and not path.is_dir():
+        raise InputError(f"output {path} exists and is not a folder: name a folder for the "
+                         "recordings")
+    if path.is_dir():
+        check_writable(path / "recording.csv", "recordings")
+    else:
+        check_writable(path, "output folder")

@@ -14,8 +14,9 @@ import re
 from pathlib import Path
 
 from ..errors import InputError
+from ..outputs import check_writable, write_together
 from .columns import ColumnMap, delimiter_from, parse_column_map, read_columns
-from .common import ImportResult, check_output_file, check_output_folder, is_recording_path
+from .common import ImportResult, check_output_folder, is_recording_path
 from .xsens import read_xsens
 
 SEGMENT_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
@@ -33,14 +34,14 @@ def import_files(paths, source_format: str, output: str | Path, *,
     if len(paths) > 1 and is_recording_path(output):
         raise InputError(f"{len(paths)} files go to a folder, one recording each: give a "
                          f"folder, not {output}")
-    (check_output_file if to_file else check_output_folder)(output)
+    check_writable(output) if to_file else check_output_folder(output)
     results = read_inputs(paths, source_format, column_map, delimiter)
     apply_subject(results, list(segments), athlete_id)
     outputs = [output] if to_file else output_names(results, output)
     if not to_file:
         output.mkdir(exist_ok=True)
-    for result, path in zip(results, outputs, strict=True):
-        result.recording.save(path)
+    write_together({path: result.recording.to_csv_text()  # all recordings appear, or none
+                    for result, path in zip(results, outputs, strict=True)})
     return list(zip(results, outputs, strict=True))
 
 

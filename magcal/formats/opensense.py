@@ -44,7 +44,7 @@ from scipy.spatial.transform import Slerp
 
 from ..errors import InputError
 from ..geometry import rotation_from_wxyz, wxyz
-from ..recording import write_atomic
+from ..outputs import write_atomic
 
 OPENSIM_VERSION = "4.5"
 #: Same sample times when every time stamp agrees to this (seconds).
