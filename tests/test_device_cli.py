@@ -1,13 +1,18 @@
-"""``magcal ports / record / emulate`` as a user runs them: subprocesses on a real pty."""
+"""``magcal ports / record / emulate`` as a user runs them: subprocesses on a real pty (or the
+loopback socket transport)."""
 
 import json
+import re
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
+import serial
 
+from magcal.cli import main
+from magcal.device.emulator import ptys_available
+from magcal.device.protocols import make_decoder
 from magcal.device.writer import meta_path_for
 from magcal.recording import load_recording
 
@@ -26,9 +31,58 @@ def record(port, output, *options, timeout=60):
                           capture_output=True, text=True, timeout=timeout)
 
 
-def test_ports_explains_virtual_ports():
-    out = subprocess.run([*MAGCAL, "ports"], capture_output=True, text=True, timeout=30)
-    assert out.returncode == 0 and "type them with --port" in out.stdout
+def test_ports_lists_what_the_system_reports(monkeypatch, capsys):
+    from serial.tools import list_ports
+    from serial.tools.list_ports_common import ListPortInfo
+    found = []
+    for device, description in (("/dev/ttyUSB1", "CP2102 USB to UART"), ("/dev/ttyACM0", "IMU")):
+        info = ListPortInfo(device, skip_link_detection=True)
+        info.description = description
+        found.append(info)
+    monkeypatch.setattr(list_ports, "comports", lambda: found)
+    assert main(["ports"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split("\t")[:2] for line in lines[:2]] == [
+        ["/dev/ttyACM0", "IMU"], ["/dev/ttyUSB1", "CP2102 USB to UART"]]  # sorted by device
+    monkeypatch.setattr(list_ports, "comports", lambda: [])
+    assert main(["ports"]) == 0 and "no serial ports found" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("transport", ["pty", "socket"])
+def test_emulate_streams_decodable_frames_at_the_stated_rate(transport):
+    """Read ``magcal emulate``'s port with plain pyserial (no magcal reader) until it closes."""
+    if transport == "pty" and not ptys_available():
+        pytest.skip("no pseudo-terminals on this system")
+    rate, seconds = 250, 2.0
+    proc = subprocess.Popen([*MAGCAL, "emulate", "--rate", str(rate), "--seconds", str(seconds),
+                             "--unit-id", "shank R", "--seed", "6", "--transport", transport],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        port = proc.stdout.readline().strip()
+        decoder = make_decoder("binary-v1")
+        rows = np.vstack(list(read_until_closed(port, decoder)))
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=10)
+    sent = int(re.search(r"sent (\d+) frames", err).group(1))
+    assert sent == rate * seconds  # the stated rate for the stated time, every frame sent
+    assert decoder.device_info == {"unit_id": "shank R"}
+    assert decoder.stats.crc_errors == decoder.stats.malformed == decoder.stats.dropped == 0
+    assert len(rows) > rate / 2 and len(rows) <= sent
+    np.testing.assert_allclose(np.diff(rows[:, 0]), 1 / rate, atol=1e-6)  # the device clock
+
+
+def read_until_closed(port, decoder):
+    ser = serial.serial_for_url(port, timeout=0.2)
+    try:
+        while True:
+            data = ser.read(4096)
+            if data:
+                yield decoder.feed(data)
+    except serial.SerialException:  # the unit closed its port: the end of the stream
+        pass
+    finally:
+        ser.close()
 
 
 def test_bad_port_path_is_one_line_and_exit_2(tmp_path):

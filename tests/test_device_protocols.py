@@ -158,11 +158,75 @@ def test_stream_that_stops_mid_frame(protocol):
     assert decoder.stats.truncated == 1
 
 
+def known_noise(protocol, rng, bursts):
+    """Noise that cannot start a frame or a line of its own: letters only for text protocols
+    (each burst a rejected line), bytes without 0xA5 (no sync) for binary-v1."""
+    if protocol == "binary-v1":
+        noise = [rng.integers(0, 0xA5, rng.integers(1, 60), dtype=np.uint8).tobytes()
+                 for _ in range(bursts)]
+        return noise, noise
+    letters = [bytes(rng.choice(list(b"qwertzuiopasdfghjklyxcvbnm"), rng.integers(1, 60)))
+               for _ in range(bursts)]
+    return [w + b"\n" for w in letters], letters
+
+
 @pytest.mark.parametrize("protocol", PROTOCOLS)
-def test_random_bytes_never_raise(protocol):
-    data = np.random.default_rng(11).integers(0, 256, 200_000, dtype=np.uint8).tobytes()
+def test_injected_noise_is_accounted_for_byte_by_byte(protocol):
+    frames, expected = stream(protocol, n=200)
+    rng = np.random.default_rng(21)
+    noise, counted = known_noise(protocol, rng, bursts=len(frames))
+    where = rng.random(len(frames)) < 0.3
+    data = b"".join((burst if w else b"") + f for f, burst, w in zip(frames, noise, where))
     decoder = make_decoder(protocol)
-    feed_in_chunks(decoder, data, seed=11, max_chunk=4096)
+    rows = feed_in_chunks(decoder, data, seed=21)
+    assert decoder.stats.frames == len(rows) == 200
+    np.testing.assert_allclose(rows[:, 1:], expected[:, 1:], rtol=1e-6,
+                               atol=resolution(decoder).max())
+    injected = sum(len(c) for c, w in zip(counted, where) if w)
+    assert decoder.stats.skipped_bytes == injected
+    if protocol != "binary-v1":
+        assert decoder.stats.malformed == where.sum()
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_random_bytes_never_raise_and_the_stream_resynchronises(protocol):
+    noise = np.random.default_rng(11).integers(0, 256, 200_000, dtype=np.uint8).tobytes()
+    frames, expected = stream(protocol, n=50)
+    decoder = make_decoder(protocol)
+    rows = feed_in_chunks(decoder, noise + b"\n" + b"".join(frames), seed=11, max_chunk=4096)
     decoder.finish()
-    assert decoder.stats.bytes == len(data)
-    assert decoder.stats.frames <= 1  # a valid frame by chance is astronomically unlikely
+    # A valid frame inside the noise by chance is astronomically unlikely; all 50 after it.
+    assert len(rows) == 50 and decoder.stats.truncated == 0
+    np.testing.assert_allclose(rows[:, 1:], expected[:, 1:], rtol=1e-6,
+                               atol=resolution(decoder).max())
+    if protocol == "binary-v1":  # every byte is in a good frame or counted as skipped
+        assert decoder.stats.skipped_bytes == len(noise) + 1
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_identification_between_samples_is_kept_and_counted(protocol):
+    frames, expected = stream(protocol, n=60)
+    encoder = make_encoder(protocol)
+    hello = encoder.identify({"unit_id": "thigh L-03"})
+    data = hello + b"".join(f + (hello if i % 20 == 19 else b"") for i, f in enumerate(frames))
+    decoder = make_decoder(protocol)
+    rows = feed_in_chunks(decoder, data, seed=3, max_chunk=7)  # splits every frame
+    assert decoder.device_info == {"unit_id": "thigh L-03"}
+    assert decoder.stats.info == 4 and len(rows) == 60
+    assert decoder.stats.malformed == decoder.stats.crc_errors == decoder.stats.skipped_bytes == 0
+
+
+def test_a_damaged_info_frame_is_rejected_and_the_samples_kept():
+    frames, _ = stream("binary-v1", n=3)
+    hello = bytearray(make_encoder("binary-v1").identify({"unit_id": "X1"}))
+    hello[6] ^= 0x01  # one payload bit: the CRC must catch it
+    decoder = make_decoder("binary-v1")
+    rows = decoder.feed(frames[0] + bytes(hello) + frames[1] + frames[2])
+    assert len(rows) == 3 and decoder.device_info == {} and decoder.stats.crc_errors == 1
+
+
+def test_binary_info_frame_layout():
+    frame = make_encoder("binary-v1").identify({"unit_id": "SIM-0003"})
+    payload = b"unit_id=SIM-0003"
+    assert frame[:4] == bytes([0xA5, 0x5A, len(payload), 0x02]) and frame[4:-2] == payload
+    assert int.from_bytes(frame[-2:], "little") == crc16_ccitt_false(frame[2:-2])
