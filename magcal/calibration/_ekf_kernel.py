@@ -16,7 +16,8 @@ A Python loop over samples costs ~50 us per step in numpy calls; compiled, a ste
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from .._jit import njit
 
 #: Status codes returned by the kernel (see ``magcal.calibration.kondo.DIVERGENCE``).
 OK, NOT_FINITE, NOT_POSITIVE_DEFINITE, EXPLODING_INNOVATIONS, NONPHYSICAL_GAIN = range(5)

@@ -20,8 +20,8 @@ which matters at 10 ms lag and several rad/s^2 of angular acceleration.)
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from .._jit import njit
 from ._ekf_kernel import _skew, exp_so3
 
 N_GLOBAL = 16  # K (9), b (3), bg (3), tau (1)
