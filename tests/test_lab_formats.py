@@ -382,6 +382,11 @@ def test_profiles_pair_by_unit_id_not_order(take, tmp_path, capsys):
                              "-o", tmp_path / name)
         assert status == 0, err
     assert (tmp_path / "f.sto").read_text() == (tmp_path / "b.sto").read_text()
+    # A profile set from `calibrate REC... -o DIR` pairs the same way.
+    assert run(capsys, "calibrate", *recs, "--method", "ellipsoid", "-o", tmp_path / "set")[0] == 0
+    assert run(capsys, "posture", *recs, "--profile", tmp_path / "set" / "set.json", "--format",
+               "opensense", "-o", tmp_path / "s.sto")[0] == 0
+    assert (tmp_path / "s.sto").read_text() == (tmp_path / "f.sto").read_text()
     raw = run(capsys, "posture", *recs, "--format", "opensense", "-o", tmp_path / "raw.sto")
     assert raw[0] == 0 and (tmp_path / "raw.sto").read_text() != (tmp_path / "f.sto").read_text()
     status, _, err = run(capsys, "posture", *recs[:2], *forward[:1], *forward[2:],
