@@ -417,3 +417,22 @@ def test_sto_cells_are_scalar_first_sensor_to_world(tmp_path):
     row = (tmp_path / "k.sto").read_text().splitlines()[6].split("\t")
     assert row[0] == "0.000000000"
     assert [float(v) for v in row[1].split(",")] == pytest.approx([0.70710678, 0, 0, 0.70710678])
+
+
+def test_windows_export_bom_crlf_latin1(sim, tmp_path, capsys):
+    """MT Manager on Windows: a byte-order mark, CRLF line ends, Latin-1 comment text."""
+    _, rec = sim
+    export = write_mt_export(tmp_path / "win.txt", rec.slice(0, 100),
+                             comments=[*new_header("00B421AF"), "// Note: 25 \u00b0C"])
+    text = export.read_text().replace("\n", "\r\n")
+    export.write_bytes(b"\xef\xbb\xbf" + text.encode("utf-8"))
+    assert run(capsys, "import", export, "--from", "xsens", "-o", tmp_path / "a.csv")[0] == 0
+    export.write_bytes(text.encode("latin-1"))
+    assert run(capsys, "import", export, "--from", "xsens", "-o", tmp_path / "b.csv")[0] == 0
+    for name in ("a.csv", "b.csv"):
+        imported = load_recording(tmp_path / name)
+        assert imported.meta["unit_id"] == "00B421AF" and len(imported) == 100
+    (tmp_path / "binary.txt").write_bytes(bytes(range(256)) * 4)
+    status, _, err = run(capsys, "import", tmp_path / "binary.txt", "--from", "xsens",
+                         "-o", tmp_path / "c.csv")
+    assert status == 2 and "not a text file" in err

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..recording import Recording, open_text
+from ..recording import Recording
 from ..sensors import G0
 from .common import (
     ImportResult,
@@ -47,6 +47,7 @@ from .common import (
     clean_meta,
     finite_rows,
     numeric_table,
+    read_lines,
 )
 
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
@@ -212,14 +213,7 @@ def read_columns(path: str | Path, column_map: ColumnMap,
 
 def _data_lines(path: Path) -> tuple[int, list[str]]:
     """The header's line number and the lines from the header on (preamble skipped)."""
-    if not path.is_file():
-        raise InputError(f"{path} does not exist: check the path")
-    try:
-        with open_text(path) as fh:
-            lines = fh.read().splitlines()
-    except (OSError, EOFError, UnicodeDecodeError):
-        raise InputError(f"{path} is not a text file: export it as delimited text "
-                         "(CSV)") from None
+    lines = read_lines(path, "export it as delimited text (CSV)")
     start = 0
     while start < len(lines) and (not lines[start].strip()
                                   or lines[start].lstrip().startswith(("#", "//"))):

@@ -11,6 +11,7 @@ always loads. Nothing is written before every input has been read.
 
 from __future__ import annotations
 
+import gzip
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,6 +41,26 @@ class ImportResult:
             parts.append(f"{self.dropped_samples} dropped (counter gaps)")
         parts.append(f"{self.incomplete_rows} incomplete rows removed")
         return ", ".join(parts) + "".join(f"; {note}" for note in self.notes)
+
+
+def read_lines(path: Path, hint: str) -> list[str]:
+    """The text lines of an export (``.gz`` too): UTF-8 with or without a byte-order mark
+    (Windows tools write one), else Latin-1, which vendor tools on Windows also write."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path} does not exist: check the path")
+    try:
+        data = gzip.open(path).read() if path.suffix == ".gz" else path.read_bytes()
+    except (OSError, EOFError) as exc:
+        raise InputError(f"cannot read {path} ({getattr(exc, 'strerror', None) or exc}): "
+                         f"{hint}") from None
+    if b"\0" in data[:4096]:
+        raise InputError(f"{path} is not a text file: {hint}")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        text = data.decode("latin-1")
+    return text.splitlines()
 
 
 def clean_meta(meta: dict) -> dict[str, str]:

@@ -33,13 +33,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..recording import Recording, open_text
+from ..recording import Recording
 from .common import (
     ImportResult,
     checked_recording,
     clean_meta,
     finite_rows,
     numeric_table,
+    read_lines,
 )
 
 ACC = ("Acc_X", "Acc_Y", "Acc_Z")
@@ -105,14 +106,7 @@ class XsensExport:
 def parse_export(path: str | Path) -> XsensExport:
     """Comment lines, header and rows; one :class:`InputError` line if it is not an export."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path} does not exist: check the path")
-    try:
-        with open_text(path) as fh:
-            lines = fh.read().splitlines()
-    except (OSError, EOFError, UnicodeDecodeError):
-        raise InputError(f"{path} is not a text file: export it from MT Manager as ASCII "
-                         "(.txt)") from None
+    lines = read_lines(path, "export it from MT Manager as ASCII (.txt)")
     comments: dict[str, str] = {}
     index = 0
     while index < len(lines) and (lines[index].startswith("//") or not lines[index].strip()):
