@@ -34,8 +34,10 @@ def import_files(paths, source_format: str, output: str | Path, *,
     if len(paths) > 1 and is_recording_path(output):
         raise InputError(f"{len(paths)} files go to a folder, one recording each: give a "
                          f"folder, not {output}")
+    reader = input_reader(source_format, column_map, delimiter)  # options before files
+    segment_map(list(segments), len(paths))
     check_writable(output) if to_file else check_output_folder(output)
-    results = read_inputs(paths, source_format, column_map, delimiter)
+    results = reader(paths)
     apply_subject(results, list(segments), athlete_id)
     outputs = [output] if to_file else output_names(results, output)
     if not to_file:
@@ -45,9 +47,10 @@ def import_files(paths, source_format: str, output: str | Path, *,
     return list(zip(results, outputs, strict=True))
 
 
-def read_inputs(paths: list[Path], source_format: str, column_map, delimiter):
+def input_reader(source_format: str, column_map, delimiter):
+    """``paths -> [ImportResult]`` for the format, its options checked now."""
     if source_format == "xsens":
-        return read_xsens(paths)
+        return read_xsens
     if source_format != "columns":
         raise InputError(f"unknown import format '{source_format}': xsens or columns")
     if not column_map:
@@ -57,7 +60,7 @@ def read_inputs(paths: list[Path], source_format: str, column_map, delimiter):
     if isinstance(column_map, str):
         column_map = parse_column_map(column_map)
     separator = delimiter_from(delimiter) if delimiter else None
-    return [read_columns(path, column_map, separator) for path in paths]
+    return lambda paths: [read_columns(path, column_map, separator) for path in paths]
 
 
 def unit_key(result: ImportResult) -> str:
