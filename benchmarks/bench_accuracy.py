@@ -20,9 +20,9 @@ import argparse
 import json
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
+from _data import shared_data_dir  # benchmarks/_data.py: the one data locator
 from scipy.stats import chi2
 
 from magcal.accuracy import direction_error_summary
@@ -34,7 +34,7 @@ from magcal.recording import load_recording
 from magcal.simulate import SCENARIOS, simulate
 from magcal.validation import validation_table
 
-DATA = Path("/work/shared/data")
+DATA = shared_data_dir()
 ROWS = {"ellipsoid": ("ellipsoid", "auto"), "method 1": ("1", "auto"),
         "method 2": ("2", "auto"), "method 2 (nominal init)": ("2", "nominal"),
         "refined": ("refined", "auto")}

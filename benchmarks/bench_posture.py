@@ -18,12 +18,11 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
+from _data import shared_data_dir  # benchmarks/_data.py: the one data locator
 
 from magcal.calibration.model import Calibration
 from magcal.errors import CalibrationRefused
@@ -46,15 +45,6 @@ except ImportError:  # calibration methods not available: the truth rows still r
     METHODS, calibrate = (), None
 
 
-
-def shared_data_dir() -> Path:
-    """The tests' locator: ``../shared/data`` beside the checkout, or $MAGCAL_SHARED_DATA."""
-    try:
-        from magcal._data import shared_data_dir as locate  # the project's one locator
-        return Path(locate())
-    except ImportError:
-        repo = Path(__file__).resolve().parents[1]
-        return Path(os.environ.get("MAGCAL_SHARED_DATA", repo.parent / "shared" / "data"))
 
 
 DATA = shared_data_dir()

@@ -22,13 +22,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from _data import shared_data_dir  # benchmarks/_data.py: the one data locator
 
 from magcal.accuracy import direction_errors_deg
 from magcal.calibration import calibrate
@@ -50,15 +50,6 @@ RATES = (50.0, 100.0, 200.0)
 PERTURBATIONS = ("as recorded", "cut to 24 s", "decimated ~50 Hz", "10 s still added",
                  "2 s magnet")
 
-
-def shared_data_dir() -> Path:
-    """The tests' locator: ``../shared/data`` beside the checkout, or $MAGCAL_SHARED_DATA."""
-    try:
-        from magcal._data import shared_data_dir as locate  # the project's one locator
-        return Path(locate())
-    except ImportError:
-        repo = Path(__file__).resolve().parents[1]
-        return Path(os.environ.get("MAGCAL_SHARED_DATA", repo.parent / "shared" / "data"))
 
 
 class Tally:

@@ -12,7 +12,7 @@ modules take :func:`njit` from here instead of from numba.
 from __future__ import annotations
 
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 _notice: Callable[[], None] | None = None
 _announced = False

@@ -126,5 +126,5 @@ def _polylines(time: np.ndarray, values: np.ndarray, sx, sy) -> list[str]:
     t, v = time[::stride], values[::stride]
     finite = np.isfinite(v)
     edges = np.flatnonzero(np.diff(np.r_[0, finite.astype(int), 0]))
-    return [" ".join(f"{sx(a):.1f},{sy(b):.1f}" for a, b in zip(t[s:e], v[s:e]))
-            for s, e in zip(edges[::2], edges[1::2]) if e - s > 1]
+    return [" ".join(f"{sx(a):.1f},{sy(b):.1f}" for a, b in zip(t[s:e], v[s:e], strict=True))
+            for s, e in zip(edges[::2], edges[1::2], strict=True) if e - s > 1]

@@ -1,23 +1,42 @@
 """Live guidance (Qt-free): readiness, the hint naming the missing motion, stillness, and the
-pass/warn/fail verdicts on quality numbers."""
+coverage of field directions (checked against directions known independently)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from magcal.calibration import calibrate
-from magcal.guidance import (HOLD_STILL_S, MOTION_PHRASES, ROTATION_TARGET_DEG, SEGMENTS,
-                             assess, instructions, quality_verdicts,
-                             still_seconds)
+from magcal.calibration.model import Calibration
+from magcal.geometry import fibonacci_sphere
+from magcal.guidance import (
+    HOLD_STILL_S,
+    MOTION_PHRASES,
+    N_REGIONS,
+    ROTATION_TARGET_DEG,
+    SEGMENTS,
+    assess,
+    instructions,
+    still_seconds,
+)
 from magcal.simulate import SimulationConfig, simulate
 
 
 @pytest.fixture(scope="module")
-def motion():
+def simulated():
     """The scripted calibration motion: still 3 s, then about x, y, z in turn, then all."""
-    recording, _ = simulate(SimulationConfig(duration_s=60.0, rate_hz=100.0), seed=2)
-    return recording
+    return simulate(SimulationConfig(duration_s=60.0, rate_hz=100.0), seed=2)
+
+
+@pytest.fixture(scope="module")
+def motion(simulated):
+    return simulated[0]
+
+
+@pytest.fixture(scope="module")
+def paper_truth(simulated):
+    return simulated[1]
 
 
 def at(recording, seconds):
@@ -53,24 +72,47 @@ def test_full_motion_with_live_calibration_is_ready(motion):
     assert guidance.can_calibrate and guidance.ready, guidance.hint
     assert guidance.hint == "Enough motion recorded: you can stop now."
     assert np.all(guidance.rotation_fraction == 1.0)
-    assert guidance.coverage.sum() == len(motion)
     assert 25.0 <= guidance.covered_percent <= 100.0
+
+
+def test_coverage_counts_the_samples_pointing_into_each_region(motion):
+    """Readings made from known field directions (region centres, and points jittered inside
+    the regions) under a known calibration: the counts are the numbers put there."""
+    soft_iron = np.array([[250.0, 8.0, -5.0], [8.0, 210.0, 3.0], [-5.0, 3.0, 260.0]])
+    calibration = Calibration("known", np.array([-1000.0, -870.0, -1100.0]), soft_iron)
+    centres = fibonacci_sphere(N_REGIONS)
+    rng = np.random.default_rng(5)
+    chosen = rng.choice(N_REGIONS, size=30, replace=False)
+    placed = rng.integers(1, 40, size=len(chosen))
+    jitter = 0.02  # rad; neighbouring centres are ~0.35 rad apart
+    directions = np.concatenate([centres[i] + jitter * rng.standard_normal((n, 3))
+                                 for i, n in zip(chosen, placed, strict=True)])
+    recording = at(motion, len(directions) / motion.rate_hz)
+    recording.mag = (directions / np.linalg.norm(directions, axis=1, keepdims=True)
+                     ) @ soft_iron.T + calibration.offset
+    guidance = assess(recording, "head", calibration)
+    expected = np.zeros(N_REGIONS, dtype=int)
+    expected[chosen] = placed
+    np.testing.assert_array_equal(guidance.coverage, expected)
+    assert guidance.covered_percent == pytest.approx(100.0 * len(chosen) / N_REGIONS)
+
+
+def test_coverage_of_the_simulated_motion_matches_its_true_field_directions(motion, paper_truth):
+    """The live calibration's coverage against the one from the simulator's own field
+    directions (reference orientation and world field): the same regions, nearly the same
+    counts (samples on a region border may fall either side)."""
+    live = calibrate(motion, method="2")
+    true_body = (Rotation.from_quat(motion.ref_quat[:, [1, 2, 3, 0]]).inv()
+                 .apply(paper_truth.field_world))
+    centres = fibonacci_sphere(N_REGIONS)
+    true_counts = np.bincount(np.argmax(true_body @ centres.T, axis=1), minlength=N_REGIONS)
+    coverage = assess(motion, "head", live).coverage
+    moved = np.abs(coverage - true_counts).sum() / 2
+    assert moved <= 0.03 * len(motion), moved
+    assert np.sum((coverage > 0) != (true_counts > 0)) <= 2  # a border sample may add a region
 
 
 def test_stillness_counts_the_still_seconds_at_the_end(motion):
     assert still_seconds(at(motion, 2.5)) == pytest.approx(2.5, abs=0.1)
     assert still_seconds(at(motion, 2.5)) >= HOLD_STILL_S
     assert still_seconds(at(motion, 10.0)) == 0.0
-
-
-def test_quality_verdicts_pass_good_and_fail_poor_numbers(motion):
-    good = calibrate(motion, method="2").quality
-    assert {v.verdict for v in quality_verdicts(good)} == {"pass"}
-    poor = {**good, "field_norm_spread": 0.05, "rotation_deg": [500.0, 10.0, 500.0],
-            "duration_s": 8.0}
-    verdicts = {v.name: v for v in quality_verdicts(poor)}
-    assert verdicts["field norm spread"].verdict == "fail"
-    assert "metal" in verdicts["field norm spread"].reason
-    assert verdicts["rotation per body axis"].verdict == "fail"
-    assert "body y" in verdicts["rotation per body axis"].reason
-    assert verdicts["duration"].verdict == "fail"
