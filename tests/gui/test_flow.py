@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from PySide6.QtGui import QImage
+from scipy.spatial.transform import Rotation
 
 from magcal.calibration import METHODS, calibrate
 from magcal.profile import read_profile
@@ -221,13 +223,29 @@ def test_library_lists_compares_and_deletes_with_confirmation(make_window, qtbot
     assert library.tree.topLevelItem(0).childCount() == len(paths) - 2
 
 
-def test_orientation_view_falls_back_to_the_painted_box_without_gl(qtbot):
-    from magcal_studio.widgets.orientation3d import BoxView, gl_available, make_orientation_view
-    view = make_orientation_view()
+def test_painted_orientation_view_draws_the_segment_and_follows_the_rotation(qtbot):
+    """The view used where OpenGL is missing, built with GL refused (Xvfb has GL): it paints
+    a scene, and a different orientation paints a different one."""
+    from magcal_studio.widgets.orientation3d import BoxView, make_orientation_view
+    view = make_orientation_view(force_fallback=True)
     qtbot.addWidget(view)
-    assert isinstance(view, BoxView) != gl_available()
-    view.set_rotation(np.eye(3))
-    assert not view.grab().isNull()
+    assert isinstance(view, BoxView)
+    view.resize(320, 320)
+    view.show()
+    qtbot.waitExposed(view)
+
+    def pixels(rotation):
+        view.set_rotation(rotation)
+        image = view.grab().toImage().convertToFormat(QImage.Format.Format_RGB32)
+        raw = np.frombuffer(image.constBits(), np.uint8, image.sizeInBytes())
+        return raw.reshape(image.height(), -1, 4)[:, :image.width(), :3].copy()  # image dies
+
+    upright = pixels(np.eye(3))
+    colours, counts = np.unique(upright.reshape(-1, 3), axis=0, return_counts=True)
+    drawn = np.any(upright != colours[np.argmax(counts)], axis=2)  # not the background
+    assert 0.05 < drawn.mean() < 0.9  # the segment, axes and grid: neither blank nor filled
+    tilted = pixels(Rotation.from_euler("x", 90, degrees=True).as_matrix())
+    assert np.any(tilted != upright, axis=2).mean() > 0.02
 
 
 def test_self_test_option_exits_zero(tmp_path):
