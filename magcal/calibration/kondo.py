@@ -32,6 +32,7 @@ DIVERGENCE = {
                                    "the innovations exploded (readings far from the model)"),
     kernel.NONPHYSICAL_GAIN: ("nonphysical-sensitivity", "a sensitivity became zero or negative"),
 }
+DIVERGENCE_CAUSES = frozenset(cause for cause, _ in DIVERGENCE.values())
 HISTORY_POINTS = 400  # per pass: enough for the GUI's convergence plot
 LONG_MOTION_S = 45.0  # a motion this long is not asked to be longer
 #: Parameter names in messages: sensitivity, offset, alignment rotation vector (deg).
@@ -48,8 +49,9 @@ class KondoSettings:
     ``None``: the first pass takes the recording's second differences, but no less than
     ``min_mag_noise_rel`` of the field; every later pass the previous pass's innovation RMS
     (covariance matching), so model errors a method cannot represent (misalignment for
-    method 1, lag, interpolated phone data) widen the uncertainties instead of hiding. ``norm_noise`` is the 1-sigma of the
-    ``|m|^2 = 1`` pseudo-measurement (room fields vary by ~1 % along a segment's path).
+    method 1, lag, interpolated phone data) widen the uncertainties instead of hiding.
+    ``norm_noise`` is the 1-sigma of the ``|m|^2 = 1`` pseudo-measurement (room fields vary
+    by ~1 % along a segment's path).
     """
 
     gyro_noise: float = 0.02
@@ -99,7 +101,25 @@ def run_kondo(recording: Recording, method: int, sensitivity0: np.ndarray,
               offset0: np.ndarray, *, init: str, init_sigma_rel: float,
               far_start: bool = False, settings: KondoSettings = KondoSettings()
               ) -> Calibration:
-    """Estimate with method 1 or 2 from initial sensitivity and offset."""
+    """Estimate with method 1 or 2 from initial sensitivity and offset.
+
+    A start close to the answer runs at the estimated noise from the first pass. Should that
+    diverge (a long still stretch lets the filter grow overconfident before the motion
+    starts), it is run once more with the far start's gentle annealing passes."""
+    try:
+        return _estimate(recording, method, sensitivity0, offset0, init, init_sigma_rel,
+                         far_start, settings)
+    except CalibrationRefused as refused:
+        if far_start or refused.cause not in DIVERGENCE_CAUSES:
+            raise
+        result = _estimate(recording, method, sensitivity0, offset0, init, init_sigma_rel,
+                           True, settings)
+        result.diagnostics["annealed_after"] = str(refused)
+        return result
+
+
+def _estimate(recording, method, sensitivity0, offset0, init, init_sigma_rel, far_start,
+              settings) -> Calibration:
     n_align = 3 if method == 2 else 0
     gyr, mag = _interval_rates(recording.gyr, settings), np.ascontiguousarray(recording.mag)
     dt = np.concatenate([[0.0], np.diff(recording.time)])
@@ -232,14 +252,16 @@ def _unsettled_covariance(recording, method, init, snapshots, p, n_align, settin
 
 def _wander(values: np.ndarray) -> np.ndarray:
     """How far each parameter may still be from where the passes head: the spread of the
-    last passes, or the remaining travel of a geometric approach (ratio of the last two
-    changes, at most 0.9) when larger."""
+    last passes, or, when the last two changes go the same way (a geometric approach, ratio
+    at most 0.9), the remaining travel when larger. An alternating parameter's limit lies
+    within the spread."""
     spread = values.max(axis=0) - values.min(axis=0)
     if len(values) < 3:
         return spread
-    last, before = np.abs(values[-1] - values[-2]), np.abs(values[-2] - values[-3])
-    ratio = np.clip(np.divide(last, before, out=np.zeros_like(last), where=before > 0), 0, 0.9)
-    return np.maximum(spread, last * ratio / (1.0 - ratio))
+    last, before = values[-1] - values[-2], values[-2] - values[-3]
+    same_way = last * before > 0
+    ratio = np.clip(np.divide(last, before, out=np.zeros_like(last), where=same_way), 0, 0.9)
+    return np.maximum(spread, np.abs(last) * ratio / (1.0 - ratio))
 
 
 def _no_convergence(recording, method, init, snapshots, worst, wander, settings):
@@ -312,7 +334,8 @@ def _history(recording: Recording, history: list[dict], method: int) -> dict:
     """Convergence of every parameter over all passes, on a pass-continued time axis."""
     t = recording.time - recording.time[0]
     stride = max(1, len(recording) // HISTORY_POINTS)
-    times = np.concatenate([t[::stride][:len(h["hist"])] + i * (t[-1] + stride * recording.sample_period)
+    pass_length = t[-1] + stride * recording.sample_period
+    times = np.concatenate([t[::stride][:len(h["hist"])] + i * pass_length
                             for i, h in enumerate(history)])
     hist = np.vstack([h["hist"] for h in history])
     sig = np.vstack([h["sigma"] for h in history])
