@@ -8,7 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from magcal.cli import COMMANDS, build_parser, main
+from magcal import _jit
+from magcal.cli import COMMANDS, COMPILE_NOTICE, build_parser, main
 from magcal.recording import load_recording
 
 
@@ -108,6 +109,22 @@ def test_version_and_usage(magcal):
     assert status == 2 and all(name in out for name in COMMANDS)
 
 
+def test_a_kernel_compile_is_announced_once(monkeypatch):
+    monkeypatch.setattr(_jit, "_announced", False)
+    calls = []
+    _jit.set_compile_notice(lambda: calls.append("compiling"))
+    try:
+        def probe(x):
+            return x + 1
+        probe.__module__ = "magcal.probe"  # the notice is about magcal's kernels only
+        jitted = _jit.njit(probe)
+        assert calls == []  # decorating compiles nothing yet
+        assert jitted(1) == 2 and jitted(2.5) == 3.5  # two compiles (int, float): one notice
+        assert calls == ["compiling"]
+    finally:
+        _jit.set_compile_notice(None)
+
+
 # --- the light command table against the modules that register the commands -----------------
 def test_lazy_help_equals_the_full_help():
     """Names, helps and order in COMMANDS are those the command modules register."""
@@ -147,6 +164,7 @@ def test_smoke_simulate_calibrate_apply(tmp_path):
                       tmp_path / "p.json")
     assert done.returncode == 0, done.stderr
     assert "3000 samples in" in done.stdout
+    assert COMPILE_NOTICE not in done.stderr  # the warm-up filled numba's cache: a load only
     done = run_magcal("apply", tmp_path / "p.json", tmp_path / "rec.csv", "-o",
                       tmp_path / "out.csv")
     assert done.returncode == 0, done.stderr
