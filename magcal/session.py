@@ -411,21 +411,29 @@ def calibrate_set(jobs: list[UnitJob], set_path: Path, workers: int = 1) -> dict
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
 
-    from . import __version__
     from .outputs import write_atomic
-    from .serialise import jsonable, utc_now
+    from .serialise import jsonable
 
     if workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=get_context("spawn")) as pool:
             entries = list(pool.map(calibrate_unit, jobs))
     else:
         entries = [calibrate_unit(job) for job in jobs]
+    doc = set_document(entries)
+    write_atomic(set_path, json.dumps(jsonable(doc), indent=2) + "\n")
+    return doc
+
+
+def set_document(entries: list[dict]) -> dict:
+    """The ``set.json`` document (CONTRACTS.md 3) of :func:`calibrate_unit`-style entries; an
+    entry's ``athlete_id`` becomes the set's subject when all entries agree on one."""
+    from . import __version__
+    from .serialise import utc_now
+
     athletes = {e.pop("athlete_id", None) for e in entries} - {None}
     for entry in entries:
         entry["recording"] = Path(entry["recording"]).name
-    doc = {"format": SET_FORMAT, "format_version": 1, "created_utc": utc_now(),
-           "software": f"magcal {__version__}",
-           "subject": {"athlete_id": athletes.pop()} if len(athletes) == 1 else {},
-           "profiles": entries}
-    write_atomic(set_path, json.dumps(jsonable(doc), indent=2) + "\n")
-    return doc
+    return {"format": SET_FORMAT, "format_version": 1, "created_utc": utc_now(),
+            "software": f"magcal {__version__}",
+            "subject": {"athlete_id": athletes.pop()} if len(athletes) == 1 else {},
+            "profiles": entries}

@@ -23,6 +23,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="open on the simulated unit, check data flow, exit 0 on success")
     parser.add_argument("--time-scale", type=float, default=1.0, metavar="K",
                         help="simulated unit only: run its motion K times faster (demos)")
+    parser.add_argument("--units", type=int, metavar="N",
+                        help="open the set window with N units (several units in one session)")
     parser.add_argument("--version", action="version", version=f"magcal {magcal.__version__}")
     return parser.parse_args(argv)
 
@@ -71,6 +73,11 @@ def main(argv: list[str] | None = None) -> int:
     app.setDesktopFileName("magcal-studio")  # matches packaging/magcal-studio.desktop
     app.setWindowIcon(QIcon(str(resource_path("icons", "magcal.svg"))))
     apply_plot_theme()
+    if args.units:
+        from .unit_set.window import UnitSetWindow
+        window = UnitSetWindow(max(1, args.units), time_scale=args.time_scale)
+        window.show()
+        return app.exec()
     window = MainWindow(time_scale=args.time_scale, simulated=args.simulated or args.self_test)
     window.show()
     if args.self_test:

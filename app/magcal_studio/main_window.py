@@ -123,6 +123,8 @@ class MainWindow(QMainWindow):
         self._action(file, "&Open recording...", self._open_recording_dialog,
                      QKeySequence.StandardKey.Open)
         self._action(file, "&Import...", lambda: show_import_dialog(self), "Ctrl+I")
+        self._action(file, "Calibrate a s&et of units...", lambda: self.open_unit_set(),
+                     "Ctrl+Shift+E")
         self._action(file, "Save recording &as...", self._save_recording_dialog,
                      QKeySequence.StandardKey.SaveAs)
         self._action(file, "Open &profile...", self._open_profile_dialog, "Ctrl+P")
@@ -265,6 +267,13 @@ class MainWindow(QMainWindow):
                                               RECORDING_FILTER)
         if path:
             self.validate_with(path)
+
+    def open_unit_set(self, units: int = 3):
+        """Several units in one session: the set window (its own units and worker jobs)."""
+        from .unit_set.window import UnitSetWindow
+        self.unit_set = UnitSetWindow(units, time_scale=self.context.unit.time_scale)
+        self.unit_set.show()
+        return self.unit_set
 
     # -- application --------------------------------------------------------------------------
     def warm_up(self) -> None:

@@ -1,0 +1,1 @@
+"""Several units in one session: the set window (see :mod:`.window`)."""

@@ -1,0 +1,131 @@
+"""The body map of a set: every segment with a unit on it drawn in its state's colour and
+labelled with the unit's id; clicking a segment assigns it (:attr:`BodyMap.segment_clicked`).
+
+Reuses the athlete pictogram of :class:`magcal_studio.widgets.segment_picture.SegmentPicture`
+(same bones, same palette colours), so it follows dark and light themes.
+"""
+
+from __future__ import annotations
+
+import math
+
+from PySide6.QtCore import QPointF, QRectF, Qt, Signal
+from PySide6.QtGui import QFontMetrics, QPainter, QPalette, QPen
+
+from ..widgets.segment_picture import HEAD_CENTRE, HEAD_RADIUS, SegmentPicture
+from ..widgets.theme import palette_colour, state_colour
+
+SCALE = 0.75  # the pictogram's height to width ratio (as SegmentPicture draws it)
+
+
+class BodyMap(SegmentPicture):
+    segment_clicked = Signal(str, str)  # segment, side ('' for axial segments)
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.marks: dict[tuple[str, str], tuple[str, str]] = {}  # (segment, side) -> id, state
+        self.current: tuple[str, str] | None = None  # the selected unit's segment
+        self.setMinimumSize(220, 300)
+        self.setToolTip("Click a segment to strap the selected unit to it")
+
+    def set_marks(self, marks: dict[tuple[str, str], tuple[str, str]],
+                  current: tuple[str, str] | None = None) -> None:
+        """``marks``: (segment, side) -> (unit ids, state: pass, warn, fail or idle)."""
+        self.marks, self.current = dict(marks), current
+        self.update()
+
+    # -- geometry -----------------------------------------------------------------------------
+    def _frame(self) -> tuple[float, QPointF]:
+        size = min(self.width(), (self.height() - 24) * SCALE)
+        origin = QPointF(self.width() / 2, (self.height() - 24 - size / SCALE) / 2)
+        return size, origin
+
+    def _point(self, xy) -> QPointF:
+        size, origin = self._frame()
+        return origin + QPointF(xy[0] * size / SCALE, xy[1] * size / SCALE)
+
+    def _segments(self):
+        """(segment, side, start, end) per bone, the head as a zero-length bone."""
+        for name, side, a, b in self._bones():
+            if name != "shoulders":
+                yield name, side, self._point(a), self._point(b)
+        head = self._point(HEAD_CENTRE)
+        yield "head", "", head, head
+
+    def segment_at(self, point: QPointF) -> tuple[str, str] | None:
+        """The segment nearest to ``point`` (within a few pixels of its line)."""
+        size, _ = self._frame()
+        best, best_distance = None, 0.08 * size / SCALE
+        for name, side, a, b in self._segments():
+            distance = _distance_to_segment(point, a, b)
+            if name == "head":
+                distance = max(0.0, distance - HEAD_RADIUS * size / SCALE)
+            if distance < best_distance:
+                best, best_distance = (name, side), distance
+        return best
+
+    def mousePressEvent(self, event) -> None:
+        hit = self.segment_at(event.position())
+        if hit:
+            self.segment_clicked.emit(*hit)
+
+    # -- painting -----------------------------------------------------------------------------
+    def paintEvent(self, event) -> None:
+        painter = QPainter(self)
+        painter.setRenderHint(QPainter.RenderHint.Antialiasing)
+        size, _ = self._frame()
+        body = palette_colour(QPalette.ColorRole.Mid)
+        text = palette_colour(QPalette.ColorRole.Text)
+        accent = palette_colour(QPalette.ColorRole.Highlight)
+        labels = []
+        for name, side, a, b in self._segments():
+            mark = self.marks.get((name, side))
+            colour = body if mark is None else (state_colour(mark[1]) if mark[1] != "idle"
+                                                else accent)
+            width = size * (0.05 if mark else 0.025)
+            if (name, side) == self.current:
+                painter.setPen(QPen(text, width + 4, Qt.PenStyle.SolidLine,
+                                    Qt.PenCapStyle.RoundCap))
+                self._draw(painter, name, a, b, size)
+            painter.setPen(QPen(colour, width, Qt.PenStyle.SolidLine, Qt.PenCapStyle.RoundCap))
+            self._draw(painter, name, a, b, size)
+            if mark:
+                reach = QPointF(HEAD_RADIUS * size / SCALE if name == "head" else 0.0, 0.0)
+                labels.append((mark[0], side, a - reach, b + reach))
+        painter.setPen(text)
+        metrics = QFontMetrics(painter.font())
+        for label, side, a, b in labels:
+            self._label(painter, metrics, label, side, a, b)
+        painter.drawText(QRectF(0, self.height() - 22, self.width(), 20),
+                         Qt.AlignmentFlag.AlignCenter, "athlete seen from the front")
+        painter.end()
+
+    def _draw(self, painter: QPainter, name: str, a: QPointF, b: QPointF, size: float) -> None:
+        if name == "head":
+            radius = HEAD_RADIUS * size / SCALE
+            painter.drawEllipse(a, radius, radius)
+        else:
+            painter.drawLine(a, b)
+
+    def _label(self, painter, metrics, label: str, side: str, a: QPointF, b: QPointF) -> None:
+        """Unit ids beside their segment, outwards (the athlete's left is the viewer's right;
+        axial segments: right of their end), kept inside the widget."""
+        width = metrics.horizontalAdvance(label) + 6
+        centre = (a + b) / 2
+        if side == "right":
+            x = min(a.x(), b.x()) - 10 - width
+        else:
+            x = max(a.x(), b.x()) + 10
+        x = min(max(2.0, x), self.width() - width - 2)
+        rect = QRectF(x, centre.y() - metrics.height() / 2, width, metrics.height())
+        painter.fillRect(rect, palette_colour(QPalette.ColorRole.Base))
+        painter.drawText(rect, Qt.AlignmentFlag.AlignCenter, label)
+
+
+def _distance_to_segment(p: QPointF, a: QPointF, b: QPointF) -> float:
+    ab, ap = b - a, p - a
+    length2 = ab.x() ** 2 + ab.y() ** 2
+    t = 0.0 if length2 == 0 else max(0.0, min(1.0, (ap.x() * ab.x() + ap.y() * ab.y())
+                                               / length2))
+    closest = a + ab * t
+    return math.hypot(p.x() - closest.x(), p.y() - closest.y())

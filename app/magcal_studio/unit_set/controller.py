@@ -1,0 +1,201 @@
+"""Several connected units, seen from the GUI thread.
+
+:class:`UnitSetController` owns one :class:`magcal.device.acquisition.Acquisition` per unit
+(each with its own reader thread: the only code touching that port) and polls them all on one
+timer: new samples go to the unit's in-memory session while it records, device events become
+the :attr:`UnitSetController.changed` signal. A unit that goes away never stops the others;
+its streamed recording is closed with everything it received.
+
+Simulated units (port ``simulated``) are emulated units, one per seed, each on its own pty
+(or loopback socket where ptys are missing, see :mod:`magcal.device.emulator`).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from PySide6.QtCore import QObject, QTimer, Signal
+
+from magcal.device import Acquisition, AcquisitionStats, Samples, sensor_for_protocol
+from magcal.errors import InputError
+from magcal.unit_set import SetMember, safe_stem
+
+from ..unit import SIMULATED, SessionBuffer
+
+log = logging.getLogger("magcal_studio")
+POLL_MS = 30
+
+
+@dataclass
+class LiveUnit:
+    """The run-time state of one member: its acquisition and what it recorded."""
+
+    member: SetMember
+    seed: int = 0                       # simulated units only
+    options: dict = field(default_factory=dict)  # EmulatedUnit options (tests: unplug_after)
+    acquisition: Acquisition | None = None
+    session: SessionBuffer = field(default_factory=SessionBuffer)
+    recording_path: Path | None = None  # the latest recording, kept after it ends
+    recording: bool = False
+    state: str = "idle"                 # idle, connected, disconnected, error
+    message: str = ""
+
+    @property
+    def simulated(self) -> bool:
+        return self.member.port == SIMULATED
+
+    @property
+    def connected(self) -> bool:
+        return bool(self.acquisition and self.acquisition.running)
+
+    def stats(self) -> AcquisitionStats:
+        return self.acquisition.stats if self.acquisition else AcquisitionStats()
+
+    @property
+    def losses(self) -> int:
+        """Samples lost on the way: seq gaps, CRC errors, malformed frames."""
+        s = self.stats()
+        return s.dropped + s.crc_errors + s.malformed + s.overruns
+
+    def latest(self, seconds: float) -> Samples | None:
+        acq = self.acquisition
+        return acq.buffer.latest(int(seconds * acq.rate_hz)) if acq else None
+
+
+class UnitSetController(QObject):
+    changed = Signal(int)   # a unit connected, disconnected or failed (its index)
+
+    def __init__(self, parent: QObject | None = None, *, protocol: str = "binary-v1",
+                 time_scale: float = 1.0, simulated_rate_hz: float | None = None):
+        super().__init__(parent)
+        self.protocol = protocol
+        self.time_scale = time_scale
+        self.simulated_rate_hz = simulated_rate_hz
+        self.units: list[LiveUnit] = []
+        self._timer = QTimer(self, interval=POLL_MS, timeout=self.poll)
+
+    def set_members(self, members: list[SetMember], options: dict[int, dict] | None = None
+                    ) -> None:
+        """The units of the set (disconnects the previous ones); ``options`` per index go to a
+        simulated unit's emulator."""
+        self.disconnect_all()
+        options = options or {}
+        self.units = [LiveUnit(m, seed=i + 1, options=dict(options.get(i, {})))
+                      for i, m in enumerate(members)]
+
+    # -- connection ---------------------------------------------------------------------------
+    def connect_all(self) -> list[str]:
+        """Connect every unit not yet connected; the messages of those that could not be."""
+        problems = []
+        for index, unit in enumerate(self.units):
+            if unit.connected:
+                continue
+            try:
+                self._connect(unit)
+            except InputError as exc:
+                unit.state, unit.message = "error", str(exc)
+                problems.append(f"{unit.member.unit_id}: {exc}")
+            self.changed.emit(index)
+        self._timer.start()
+        return problems
+
+    def _connect(self, unit: LiveUnit) -> None:
+        if unit.simulated:
+            sensor = sensor_for_protocol(self.protocol)
+            acq = Acquisition.simulated(
+                self.protocol, self.simulated_rate_hz or sensor.rate_hz, sensor=sensor,
+                time_scale=self.time_scale, seed=unit.seed, unit_id=unit.member.unit_id,
+                **unit.options)
+        else:
+            acq = Acquisition(unit.member.port, self.protocol)
+        try:
+            acq.start()
+        except InputError:
+            acq.stop()
+            raise
+        unit.acquisition, unit.state, unit.message = acq, "connected", f"reading {acq.port}"
+
+    def restart_simulated(self) -> None:
+        """The simulated athlete follows the instructions: every simulated unit's scripted
+        motion (which starts still) begins again now."""
+        for index, unit in enumerate(self.units):
+            if unit.simulated and unit.acquisition:
+                self._stop_unit(unit)
+                try:
+                    self._connect(unit)
+                except InputError as exc:
+                    unit.state, unit.message = "error", str(exc)
+                self.changed.emit(index)
+
+    def disconnect_all(self) -> None:
+        self.stop_recording()
+        for unit in self.units:
+            self._stop_unit(unit)
+        self.poll()
+        self._timer.stop()
+
+    def _stop_unit(self, unit: LiveUnit) -> None:
+        if unit.acquisition:
+            unit.acquisition.stop()
+            unit.acquisition = None
+            unit.state = "idle"
+
+    @property
+    def gone(self) -> set[int]:
+        """Units that were connected and went away (or failed to connect)."""
+        return {i for i, u in enumerate(self.units) if u.state in ("disconnected", "error")}
+
+    # -- recording ----------------------------------------------------------------------------
+    def start_recording(self, folder: Path, athlete_id: str = "") -> None:
+        """Every connected unit streams to ``folder/<unit_id>.csv`` from now on, with its
+        unit id, segment and the athlete in the file's metadata lines."""
+        folder.mkdir(parents=True, exist_ok=True)
+        for unit in self.units:
+            if not unit.connected:
+                continue
+            member = unit.member
+            meta = {"unit_id": member.unit_id, "segment": member.segment_label,
+                    **({"side": member.side} if member.side else {}),
+                    **({"athlete_id": athlete_id} if athlete_id else {})}
+            unit.acquisition.buffer.drain()  # what arrived before belongs to no recording
+            path = folder / f"{safe_stem(member.unit_id)}.csv"
+            unit.acquisition.record_to(path, meta)
+            unit.recording_path, unit.recording = path, True
+            unit.session.start()
+        log.info("recording %d units to %s", sum(u.recording for u in self.units), folder)
+
+    def stop_recording(self) -> None:
+        for unit in self.units:
+            if unit.recording and unit.acquisition:
+                unit.session.append(unit.acquisition.buffer.drain())
+                unit.acquisition.stop_recording()
+            unit.recording = False
+
+    @property
+    def recording_active(self) -> bool:
+        return any(u.recording for u in self.units)
+
+    # -- polling ------------------------------------------------------------------------------
+    def poll(self) -> None:
+        for index, unit in enumerate(self.units):
+            acq = unit.acquisition
+            if not acq:
+                continue
+            block = acq.buffer.drain()
+            if unit.recording:
+                unit.session.append(block)
+            while not acq.events.empty():
+                self._handle(index, unit, acq.events.get_nowait())
+
+    def _handle(self, index: int, unit: LiveUnit, event) -> None:
+        log.info("unit %s: %s", unit.member.unit_id, event.message)
+        if event.kind == "disconnected":
+            unit.recording = False  # the writer closed the file with everything in it
+            unit.state, unit.message = "disconnected", event.message
+        elif event.kind == "error":
+            unit.state, unit.message = "error", event.message
+        else:
+            return
+        self.changed.emit(index)

@@ -1,0 +1,29 @@
+"""The work behind the set window's jobs: plain functions over :mod:`magcal` (Qt-free, run on
+the JobRunner's pool), taking ``progress`` and ``cancelled`` callbacks like
+:mod:`magcal_studio.tasks`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from magcal.calibration import METHOD_IDS
+from magcal.session import Session
+
+from .. import tasks
+
+
+def compute_unit(path: str | Path, progress, cancelled) -> tasks.SessionResult:
+    """Every method on one unit's recording, then posture when something calibrated. Unlike
+    :func:`magcal_studio.tasks.compute_session`, a unit whose methods were all refused is a
+    result too (the summary shows each refusal); a file that cannot be read raises."""
+    progress(2, f"loading {Path(path).name}")
+    session = Session.open(path)
+    session.run(METHOD_IDS, progress=lambda p, text: progress(2 + int(0.8 * p), text),
+                cancelled=cancelled)
+    result = tasks.SessionResult(session)
+    if session.calibrations:
+        cancelled()
+        progress(85, "estimating posture")
+        tasks.add_posture(result)
+    progress(100, "done")
+    return result

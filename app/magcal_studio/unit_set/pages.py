@@ -1,0 +1,378 @@
+"""The set window's pages: units and segments, connect and move, compute, results."""
+
+from __future__ import annotations
+
+from PySide6.QtCore import Qt, Signal
+from PySide6.QtGui import QFont
+from PySide6.QtWidgets import (
+    QAbstractItemView,
+    QComboBox,
+    QFormLayout,
+    QGridLayout,
+    QHBoxLayout,
+    QHeaderView,
+    QLabel,
+    QLineEdit,
+    QProgressBar,
+    QPushButton,
+    QScrollArea,
+    QStackedWidget,
+    QTableWidget,
+    QTableWidgetItem,
+    QVBoxLayout,
+    QWidget,
+)
+from serial.tools import list_ports
+
+from magcal.guidance import SEGMENTS, SIDED_SEGMENTS
+from magcal.unit_set import SetMember, UnitOutcome, default_members
+
+from ..unit import SIMULATED
+from ..widgets.badge import Badge
+from ..widgets.theme import state_colour
+from .body_map import BodyMap
+from .cards import UnitCard
+
+SIDES = ("left", "right")
+COLUMNS = ("unit id", "segment", "side", "port")
+SUMMARY_COLUMNS = ("unit", "segment", "verdict", "residual (% of field)", "recommended method",
+                   "remark")
+
+
+def heading(text: str) -> QLabel:
+    label = QLabel(text)
+    font = QFont(label.font())
+    font.setPointSizeF(font.pointSizeF() * 1.5)
+    font.setBold(True)
+    label.setFont(font)
+    return label
+
+
+def prompt(text: str = "") -> QLabel:
+    label = QLabel(text, wordWrap=True, textInteractionFlags=Qt.TextSelectableByMouse)
+    font = QFont(label.font())
+    font.setPointSizeF(font.pointSizeF() * 1.2)
+    label.setFont(font)
+    return label
+
+
+class SetupPage(QWidget):
+    """Who is calibrated, and which unit sits on which segment (a table and a body map)."""
+
+    connect_requested = Signal()
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.athlete = QLineEdit(placeholderText="e.g. A017")
+        self.table = QTableWidget(0, len(COLUMNS))
+        self.table.setHorizontalHeaderLabels(COLUMNS)
+        self.table.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
+        self.table.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
+        header = self.table.horizontalHeader()
+        header.setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
+        header.setSectionResizeMode(3, QHeaderView.ResizeMode.Stretch)
+        self.table.verticalHeader().hide()
+        self.body_map = BodyMap()
+        self.body_map.segment_clicked.connect(self.assign_selected)
+        self.table.itemSelectionChanged.connect(self.refresh_map)
+        self.table.itemChanged.connect(self.refresh_map)
+        add = QPushButton("&Add a unit")
+        add.clicked.connect(lambda: self.add_member(None))
+        remove = QPushButton("&Remove the unit")
+        remove.clicked.connect(self.remove_selected)
+        self.connect_button = QPushButton("&Connect all", default=True)
+        self.connect_button.clicked.connect(self.connect_requested)
+        form = QFormLayout()
+        form.addRow("Athlete id", self.athlete)
+        buttons = QHBoxLayout()
+        for button in (add, remove):
+            buttons.addWidget(button)
+        buttons.addStretch(1)
+        buttons.addWidget(self.connect_button)
+        left = QVBoxLayout()
+        left.addLayout(form)
+        left.addWidget(self.table, 1)
+        left.addLayout(buttons)
+        row = QHBoxLayout()
+        row.addLayout(left, 3)
+        row.addWidget(self.body_map, 2)
+        layout = QVBoxLayout(self)
+        layout.addWidget(heading("Units and segments"))
+        layout.addWidget(prompt("List the units strapped on the athlete: select a unit, then "
+                                "click its segment on the body map (or choose it in the "
+                                "table). Then connect all."))
+        layout.addLayout(row, 1)
+
+    # -- the table ----------------------------------------------------------------------------
+    def set_members(self, members: list[SetMember]) -> None:
+        self.table.setRowCount(0)
+        for member in members:
+            self.add_member(member)
+        self.table.selectRow(0)
+
+    def add_member(self, member: SetMember | None) -> None:
+        row = self.table.rowCount()
+        if member is None:
+            taken = {m.segment_label for m in self.members()}
+            spare = [m for m in default_members(15) if m.segment_label not in taken]
+            member = SetMember(f"SIM-{row + 1:04d}", *(
+                (spare[0].segment, spare[0].side) if spare else ("trunk", "")), SIMULATED)
+        self.table.insertRow(row)
+        self.table.setItem(row, 0, QTableWidgetItem(member.unit_id))
+        segment = QComboBox()
+        segment.addItems(SEGMENTS)
+        segment.setCurrentText(member.segment)
+        side = QComboBox()
+        side.addItems(SIDES)
+        side.setCurrentText(member.side or "left")
+        side.setEnabled(member.segment in SIDED_SEGMENTS)
+        port = QComboBox(editable=True)
+        port.addItem("simulated", SIMULATED)
+        for found in list_ports.comports():
+            port.addItem(found.device, found.device)
+        port.setCurrentText("simulated" if member.port in ("", SIMULATED) else member.port)
+        segment.currentTextChanged.connect(
+            lambda text, s=side: (s.setEnabled(text in SIDED_SEGMENTS), self.refresh_map()))
+        side.currentTextChanged.connect(self.refresh_map)
+        for column, widget in ((1, segment), (2, side), (3, port)):
+            self.table.setCellWidget(row, column, widget)
+        self.table.selectRow(row)
+        self.refresh_map()
+
+    def remove_selected(self) -> None:
+        row = self.table.currentRow()
+        if row >= 0:
+            self.table.removeRow(row)
+            self.refresh_map()
+
+    def members(self) -> list[SetMember]:
+        members = []
+        for row in range(self.table.rowCount()):
+            item = self.table.item(row, 0)
+            segment, side, port = (self.table.cellWidget(row, c) for c in (1, 2, 3))
+            if item is None or segment is None:
+                continue
+            port_text = port.currentText().strip()
+            members.append(SetMember(item.text().strip() or f"unit-{row + 1}",
+                                     segment.currentText(), side.currentText(),
+                                     SIMULATED if port_text in ("simulated", "") else port_text))
+        return members
+
+    def assign_selected(self, segment: str, side: str) -> None:
+        """A click on the body map: the selected unit goes to that segment."""
+        row = self.table.currentRow()
+        if row < 0:
+            return
+        self.table.cellWidget(row, 1).setCurrentText(segment)
+        if side:
+            self.table.cellWidget(row, 2).setCurrentText(side)
+        self.refresh_map()
+
+    def refresh_map(self) -> None:
+        members = self.members()
+        marks: dict[tuple[str, str], tuple[str, str]] = {}
+        for member in members:
+            key = (member.segment, member.side)
+            ids = f"{marks[key][0]}, {member.unit_id}" if key in marks else member.unit_id
+            marks[key] = (ids, "fail" if key in marks else "idle")  # two on one: a slip
+        row = self.table.currentRow()
+        current = (members[row].segment, members[row].side) if 0 <= row < len(members) else None
+        self.body_map.set_marks(marks, current)
+
+
+class LivePage(QWidget):
+    """Connected units: one status card each, and what the operator asks for next."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.instruction = QLabel(wordWrap=True)
+        font = QFont(self.instruction.font())
+        font.setPointSizeF(font.pointSizeF() * 1.35)
+        font.setBold(True)
+        self.instruction.setFont(font)
+        self.summary = Badge("0 of 0 units ready", widest="00 of 00 units ready, 00 "
+                             "disconnected")
+        self.waiting = QLabel(wordWrap=True)
+        self.start_button = QPushButton("&Start the motion (record all)", default=True)
+        self.stop_button = QPushButton("Stop and &compute all")
+        self.back_button = QPushButton("< Disconnect all")
+        self.body_map = BodyMap()
+        self.body_map.setToolTip("Green: enough motion; orange: recording, keep moving; red: "
+                                 "disconnected")
+        self.body_map.setMinimumSize(170, 260)
+        self.cards: list[UnitCard] = []
+        self.grid = QGridLayout()
+        self.grid.setSpacing(6)
+        holder = QWidget()
+        holder_layout = QVBoxLayout(holder)
+        holder_layout.setContentsMargins(0, 0, 0, 0)
+        holder_layout.addLayout(self.grid)
+        holder_layout.addStretch(1)
+        self.scroll = QScrollArea(widgetResizable=True)
+        self.scroll.setWidget(holder)
+        self.scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+        status = QHBoxLayout()
+        for widget in (self.back_button, self.summary):
+            status.addWidget(widget)
+        status.addStretch(1)
+        status.addWidget(self.start_button)
+        status.addWidget(self.stop_button)
+        left = QVBoxLayout()
+        left.addWidget(self.body_map, 1)
+        left.addWidget(self.waiting)
+        row = QHBoxLayout()
+        row.addLayout(left, 1)
+        row.addWidget(self.scroll, 4)
+        layout = QVBoxLayout(self)
+        layout.addWidget(heading("Connect and move"))
+        layout.addWidget(self.instruction)
+        layout.addLayout(status)
+        layout.addLayout(row, 1)
+
+    def set_cards(self, titles: list[str], columns: int) -> None:
+        for card in self.cards:
+            self.grid.removeWidget(card)
+            card.deleteLater()
+        self.cards = [UnitCard(title) for title in titles]
+        for index, card in enumerate(self.cards):
+            self.grid.addWidget(card, index // columns, index % columns)
+        for column in range(columns):
+            self.grid.setColumnStretch(column, 1)
+
+
+class ComputePage(QWidget):
+    """Every unit computed on the worker pool, one progress bar each."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.status = prompt()
+        self.grid = QGridLayout()
+        self.bars: list[QProgressBar] = []
+        self.texts: list[QLabel] = []
+        self.cancel_button = QPushButton("Cancel")
+        holder = QWidget()
+        QVBoxLayout(holder).addLayout(self.grid)
+        scroll = QScrollArea(widgetResizable=True)
+        scroll.setWidget(holder)
+        layout = QVBoxLayout(self)
+        layout.addWidget(heading("Compute all"))
+        layout.addWidget(self.status)
+        layout.addWidget(scroll, 1)
+        buttons = QHBoxLayout()
+        buttons.addWidget(self.cancel_button)
+        buttons.addStretch(1)
+        layout.addLayout(buttons)
+
+    def set_units(self, labels: list[str]) -> None:
+        while self.grid.count():
+            widget = self.grid.takeAt(0).widget()
+            if widget:
+                widget.deleteLater()
+        self.bars, self.texts = [], []
+        for row, label in enumerate(labels):
+            bar, text = QProgressBar(maximum=100), QLabel(wordWrap=True)
+            self.grid.addWidget(QLabel(label), row, 0)
+            self.grid.addWidget(bar, row, 1)
+            self.grid.addWidget(text, row, 2)
+            self.bars.append(bar)
+            self.texts.append(text)
+        self.grid.setColumnStretch(1, 1)
+        self.grid.setColumnStretch(2, 2)
+
+
+class SummaryPage(QWidget):
+    """All units at a glance; a row opens that unit's results (:attr:`drill_down`)."""
+
+    drill_down = Signal(int)
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.status = prompt()
+        self.table = QTableWidget(0, len(SUMMARY_COLUMNS), alternatingRowColors=True)
+        self.table.setHorizontalHeaderLabels(SUMMARY_COLUMNS)
+        self.table.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
+        self.table.setSelectionBehavior(QAbstractItemView.SelectionBehavior.SelectRows)
+        self.table.setWordWrap(True)
+        self.table.verticalHeader().hide()
+        header = self.table.horizontalHeader()
+        header.setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
+        header.setSectionResizeMode(len(SUMMARY_COLUMNS) - 1, QHeaderView.ResizeMode.Stretch)
+        header.sectionResized.connect(lambda *_: self.table.resizeRowsToContents())
+        self.table.cellDoubleClicked.connect(lambda row, _column: self.drill_down.emit(row))
+        self.details_button = QPushButton("Unit &details...")
+        self.details_button.clicked.connect(
+            lambda: self.table.currentRow() >= 0 and self.drill_down.emit(self.table.currentRow()))
+        self.library_button = QPushButton("Export the set to the &library")
+        self.folder_button = QPushButton("Export the set to a &folder...")
+        self.report_button = QPushButton("Set &report (PDF)...")
+        self.new_button = QPushButton("&New set")
+        self.saved = QLabel(wordWrap=True, textInteractionFlags=Qt.TextSelectableByMouse)
+        buttons = QHBoxLayout()
+        for button in (self.details_button, self.library_button, self.folder_button,
+                       self.report_button):
+            buttons.addWidget(button)
+        buttons.addStretch(1)
+        buttons.addWidget(self.new_button)
+        layout = QVBoxLayout(self)
+        layout.addWidget(heading("Results of the set"))
+        layout.addWidget(self.status)
+        layout.addWidget(self.table, 1)
+        layout.addLayout(buttons)
+        layout.addWidget(self.saved)
+
+    def show_outcomes(self, outcomes: list[UnitOutcome]) -> None:
+        self.table.setRowCount(len(outcomes))
+        for row, outcome in enumerate(outcomes):
+            residual = outcome.residual_percent
+            method = outcome.shown_result.info.label if outcome.method else "-"
+            remark = outcome.cause or _why(outcome)
+            values = (outcome.member.unit_id, outcome.member.segment_label, outcome.verdict,
+                      "-" if residual is None else f"{residual:.2f}", method, remark)
+            for column, value in enumerate(values):
+                item = QTableWidgetItem(value)
+                item.setToolTip(value)
+                if column == 3:
+                    item.setTextAlignment(Qt.AlignmentFlag.AlignRight
+                                          | Qt.AlignmentFlag.AlignVCenter)
+                if column == 2:
+                    item.setForeground(state_colour("fail" if value == "refused" else value))
+                self.table.setItem(row, column, item)
+        self.table.resizeRowsToContents()
+        good = sum(1 for o in outcomes if not o.cause)
+        self.status.setText(f"{good} of {len(outcomes)} units have a profile to export. "
+                            "Double-click a unit for its Table 1, quality checks and posture.")
+
+
+def _why(outcome: UnitOutcome) -> str:
+    """The recommendation's reason without the method and verdict the row already shows."""
+    reason = outcome.session.recommendation().reason
+    head = f"{outcome.shown_result.info.label}: verdict {outcome.verdict}, "
+    return reason[len(head):] if reason.startswith(head) else reason
+
+
+class DrillDown(QWidget):
+    """One unit's results: the single-unit wizard's results page, with a way back."""
+
+    back = Signal()
+
+    def __init__(self, results_page, parent=None):
+        super().__init__(parent)
+        self.results = results_page
+        self.title = heading("")
+        back = QPushButton("< Back to the set")
+        back.clicked.connect(self.back)
+        top = QHBoxLayout()
+        top.addWidget(back)
+        top.addWidget(self.title, 1)
+        layout = QVBoxLayout(self)
+        layout.addLayout(top)
+        layout.addWidget(results_page, 1)
+
+
+class ResultsStack(QStackedWidget):
+    def __init__(self, summary: SummaryPage, drill: DrillDown, parent=None):
+        super().__init__(parent)
+        self.summary, self.drill = summary, drill
+        self.addWidget(summary)
+        self.addWidget(drill)
+        drill.back.connect(lambda: self.setCurrentWidget(summary))

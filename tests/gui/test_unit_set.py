@@ -1,0 +1,203 @@
+"""Several units in one session, in the set window, against emulated units (one per seed, each
+on its own pty + pyserial): connect all, guided motion, compute all, export the set; a unit
+unplugged mid-motion; a refused unit among good ones."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from magcal import library
+from magcal.device import emulator
+from magcal.profile import read_profile
+from magcal.recording import load_recording
+from magcal.unit_set import needs_motion
+
+from .conftest import TIME_SCALE
+
+pytestmark = pytest.mark.gui
+CONNECT_TIMEOUT_MS = 20000
+MOTION_TIMEOUT_MS = 90000   # 50-70 s motions at 5x on a loaded 2-core machine
+COMPUTE_TIMEOUT_MS = 180000
+SET_KEYS = {"format", "format_version", "created_utc", "software", "subject", "profiles"}
+ENTRY_KEYS = {"unit_id", "segment", "method", "recording", "profile", "verdict", "refused"}
+
+
+@pytest.fixture
+def make_set_window(qtbot, tmp_path):
+    from magcal_studio.unit_set.window import UnitSetWindow
+    windows = []
+
+    def make(units: int = 3, **options) -> UnitSetWindow:
+        options.setdefault("time_scale", TIME_SCALE)
+        options.setdefault("recordings_root", tmp_path / "recordings")
+        window = UnitSetWindow(units, **options)
+        qtbot.addWidget(window)
+        window.show()
+        windows.append(window)
+        return window
+
+    yield make
+    for window in windows:
+        window.close()
+        assert not any(unit.connected for unit in window.units)
+        assert window.jobs.pool.waitForDone(30000)
+
+
+def connect(window, qtbot, athlete="A017"):
+    window.setup.athlete.setText(athlete)
+    window.setup.connect_button.click()
+    assert window.stack.currentWidget() is window.live
+    qtbot.waitUntil(lambda: all(u.stats().samples > 50 for u in window.units),
+                    timeout=CONNECT_TIMEOUT_MS)
+
+
+def ready(window, index: int) -> bool:
+    guidance = window.guidance.get(index)
+    return bool(guidance and guidance.ready)
+
+
+def compute(window, qtbot):
+    window.live.stop_button.click()
+    qtbot.waitUntil(lambda: window.stack.currentWidget() is window.results,
+                    timeout=COMPUTE_TIMEOUT_MS)
+
+
+def summary_column(window, column: int) -> list[str]:
+    table = window.summary.table
+    return [table.item(row, column).text() for row in range(table.rowCount())]
+
+
+def check_set(folder: Path, expected_units: list[str]) -> dict:
+    """set.json against CONTRACTS.md 3: keys, relative profile paths that load, verdicts."""
+    doc = json.loads((folder / "set.json").read_text())
+    assert SET_KEYS <= set(doc) and doc["format"] == "magcal-profile-set"
+    assert doc["format_version"] == 1
+    assert [e["unit_id"] for e in doc["profiles"]] == expected_units
+    for entry in doc["profiles"]:
+        assert ENTRY_KEYS <= set(entry)
+        assert (entry["profile"] is None) == (entry["refused"] is not None)
+        if entry["profile"]:
+            assert not Path(entry["profile"]).is_absolute()
+            profile = read_profile(folder / entry["profile"])  # validates it
+            assert profile["quality"]["verdict"] == entry["verdict"]
+            assert profile["method"] == entry["method"]
+            assert profile["sensor"]["unit_id"] == entry["unit_id"]
+            assert profile["subject"]["segment"] == entry["segment"]
+            assert (folder / entry["recording"]).name == entry["recording"]
+    return doc
+
+
+def test_three_units_connected_guided_computed_and_exported(make_set_window, qtbot, tmp_path,
+                                                            screenshot):
+    window = make_set_window(3)
+    assert [m.segment_label for m in window.setup.members()] == ["pelvis", "left thigh",
+                                                                  "right thigh"]
+    screenshot(window, "set-1-units")
+    connect(window, qtbot)
+    truths = [u.acquisition.emulator.truth for u in window.units]
+    assert len({tuple(t.offset) for t in truths}) == 3, "each seed is its own unit"
+    window.live.start_button.click()
+    qtbot.waitUntil(lambda: any(window.guidance.values()), timeout=MOTION_TIMEOUT_MS)
+    assert window.live.instruction.text().startswith(("Pelvis (SIM-0001)", "Left thigh",
+                                                      "Right thigh"))
+    qtbot.waitUntil(lambda: all(ready(window, i) for i in range(3)), timeout=MOTION_TIMEOUT_MS)
+    window._refresh_guidance_view()
+    assert window.live.instruction.text() == "Every unit has enough motion: stop and compute all."
+    assert [c.readiness.text() for c in window.live.cards] == ["ready"] * 3
+    assert all(c.trace.frames > 10 for c in window.live.cards), "the traces redraw live"
+    screenshot(window, "set-2-live")
+    compute(window, qtbot)
+    assert summary_column(window, 0) == ["SIM-0001", "SIM-0002", "SIM-0003"]
+    assert set(summary_column(window, 2)) <= {"pass", "warn"}
+    screenshot(window, "set-4-summary")
+
+    out = tmp_path / "set"
+    window.export(out)
+    doc = check_set(out, ["SIM-0001", "SIM-0002", "SIM-0003"])
+    assert doc["subject"] == {"athlete_id": "A017"}
+    for entry, truth in zip(doc["profiles"], truths, strict=True):
+        profile = read_profile(out / entry["profile"])
+        field = float(np.mean(np.diag(truth.soft_iron)))  # raw units per unit field
+        error = np.abs(np.asarray(profile["calibration"]["offset"]) - truth.offset)
+        assert error.max() < 0.05 * field, f"{entry['unit_id']}: offset off by {error}"
+        recorded = load_recording(window.recording_folder / entry["recording"])
+        assert recorded.meta["athlete_id"] == "A017"
+        assert recorded.meta["segment"] == entry["segment"]
+
+    library_doc = window.export(to_library=True)
+    entries = library.list_library()
+    assert sorted(entries) == ["SIM-0001", "SIM-0002", "SIM-0003"]
+    assert [e["profile"].startswith("../../profiles/") for e in library_doc["profiles"]] == \
+        [True] * 3
+    check_set(window.set_folder, ["SIM-0001", "SIM-0002", "SIM-0003"])
+
+    window.show_unit(1)
+    assert window.results.currentWidget() is window.drill
+    assert window.unit_results.table1.columnCount() >= 3
+    screenshot(window, "set-5-unit")
+    report = window.write_report(tmp_path / "set-report.pdf")
+    assert report.read_bytes().startswith(b"%PDF")
+
+
+def test_unplugged_unit_keeps_its_recording_while_the_others_go_on(make_set_window, qtbot,
+                                                                   tmp_path):
+    window = make_set_window(3)
+    connect(window, qtbot)
+    window.units[1].options["unplug_after"] = 4.0  # from the start of the motion
+    window.live.start_button.click()
+    qtbot.waitUntil(lambda: window.units[1].state == "disconnected", timeout=CONNECT_TIMEOUT_MS)
+    assert "SIM-0002" in window.messages.text and "kept" in window.messages.text
+    assert window.units[0].connected and window.units[2].connected
+    kept = window.units[1].recording_path
+    recording = load_recording(kept)
+    assert len(recording) > 0 and recording.meta["unit_id"] == "SIM-0002"
+    qtbot.waitUntil(lambda: window.live.cards[1].readiness.text().startswith("disconnected"),
+                    timeout=5000)
+    qtbot.waitUntil(lambda: ready(window, 0) and ready(window, 2), timeout=MOTION_TIMEOUT_MS)
+    samples = [u.stats().samples for u in window.units]
+    qtbot.waitUntil(lambda: window.units[0].stats().samples > samples[0], timeout=5000)
+    assert window.units[1].stats().samples == samples[1], "the unplugged unit stays quiet"
+    assert needs_motion([u.member for u in window.units], window.guidance,
+                        window.controller.gone) == []
+    compute(window, qtbot)
+    doc = window.export(tmp_path / "set")
+    check_set(tmp_path / "set", ["SIM-0001", "SIM-0002", "SIM-0003"])
+    assert doc["profiles"][0]["profile"] and doc["profiles"][2]["profile"]
+    assert load_recording(kept).duration == recording.duration, "the kept file is unchanged"
+
+
+def test_refused_unit_among_good_ones(make_set_window, qtbot, tmp_path, monkeypatch):
+    """Unit 3's emulated motion turns about one axis only: the excitation check refuses it;
+    the summary and set.json say why, and the two others export."""
+    original = emulator.simulation_config
+
+    def yaw_only_for_seed_3(sensor, rate_hz, seed=0):
+        config = original(sensor, rate_hz, seed)
+        return config.with_overrides(motion="yaw-only") if seed == 3 else config
+
+    monkeypatch.setattr(emulator, "simulation_config", yaw_only_for_seed_3)
+    window = make_set_window(3)
+    connect(window, qtbot)
+    window.live.start_button.click()
+    qtbot.waitUntil(lambda: ready(window, 0) and ready(window, 1), timeout=MOTION_TIMEOUT_MS)
+    qtbot.waitUntil(lambda: window.guidance.get(2) is not None
+                    and window.guidance[2].duration_s > 20, timeout=MOTION_TIMEOUT_MS)
+    assert not window.guidance[2].can_calibrate
+    window._refresh_guidance_view()
+    assert window.live.instruction.text().startswith("Right thigh (SIM-0003)")
+    assert window.live.waiting.text() == "Still need motion: SIM-0003"
+    compute(window, qtbot)
+    verdicts, remarks = summary_column(window, 2), summary_column(window, 5)
+    assert verdicts[2] == "refused" and set(verdicts[:2]) <= {"pass", "warn"}
+    cause = window.outcomes[2].cause
+    assert "rotat" in cause.lower() and remarks[2] == cause
+    doc = window.export(tmp_path / "set")
+    check_set(tmp_path / "set", ["SIM-0001", "SIM-0002", "SIM-0003"])
+    assert [bool(e["profile"]) for e in doc["profiles"]] == [True, True, False]
+    assert doc["profiles"][2]["refused"] == cause
+    assert sorted(p.name for p in (tmp_path / "set").iterdir()) == [
+        "SIM-0001.json", "SIM-0002.json", "set.json"]
