@@ -109,20 +109,21 @@ def simulated(seeds: int, duration: float, refusals: list) -> None:
                     errors[name] = None if result is None else median_error(result, truth_cal)
                     tallies[name].add(errors[name], refused)
                     if refused:
-                        refusals.append((f"sim {scenario} {rate:.0f} Hz seed {seed}", name, refused))
+                        where = f"sim {scenario} {rate:.0f} Hz seed {seed}"
+                        refusals.append((where, name, refused))
                 if scenario == "paper" and errors["method 2"] is not None:
                     goal["paper m2 max"] = max(goal["paper m2 max"], errors["method 2"])
                     if errors["refined"]:
                         goal["ratio max"] = max(goal["ratio max"],
                                                 errors["method 2"] / errors["refined"])
             for name, tally in tallies.items():
-                print(f"{f'sim {scenario} {rate:.0f} Hz':34}{name:11}{tally.row()}")
+                print(f"{f'sim {scenario} {rate:.0f} Hz':37}{name:11}{tally.row()}")
     print(f"paper-like seeds: method 2 worst median error {goal['paper m2 max']:.3f} deg "
           f"(goal <= 0.12), worst method 2 / refined {goal['ratio max']:.2f}x (goal <= 2.5x)")
 
 
 def header() -> None:
-    print(f"{'condition':34}{'method':11}{'refused':>7}{'median':>10}{'worst':>9}")
+    print(f"{'condition':37}{'method':11}{'refused':>7}{'median':>10}{'worst':>9}")
 
 
 def perturbed(recording):
@@ -167,7 +168,7 @@ def real(data: Path, quick: bool, refusals: list) -> None:
                 if refused:
                     refusals.append((f"{path.name} {p}", name, refused))
     for (p, name), tally in tallies.items():
-        print(f"{f'phones, {p}':34}{name:11}{tally.row()}")
+        print(f"{f'phones, {p}':37}{name:11}{tally.row()}")
     if quick:
         return
     truth = broad_truth(data)
@@ -178,7 +179,7 @@ def real(data: Path, quick: bool, refusals: list) -> None:
             tally.add(None if result is None else median_error(result, truth), refused)
             if refused:
                 refusals.append((f"BROAD {p}", name, refused))
-            print(f"{f'BROAD 02 distorted, {p}':34}{name:11}{tally.row()}")
+            print(f"{f'BROAD 02 distorted, {p}':37}{name:11}{tally.row()}")
 
 
 def main() -> None:
