@@ -1,7 +1,7 @@
 """numba for the filter kernels: one place that says when they compile.
 
-Kernels are ``njit(cache=True)``: compiled once per install into numba's cache (tens of
-seconds), afterwards loaded from it (a few hundredths of a second). The compile is announced
+Kernels are cached on disk by numba: compiled once per install (seconds to tens of seconds),
+afterwards loaded from the cache (a few hundredths of a second). The compile is announced
 once per process, just before numba starts it; a cache load is silent. The library itself
 prints nothing: a front end names where the notice goes (the CLI: one line on stderr).
 
