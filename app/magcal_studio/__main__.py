@@ -2,12 +2,18 @@
 
 ``--simulated`` uses the built-in simulated sensor unit (an emulated unit on a real
 pseudo-terminal) even when a port is plugged in; ``--self-test`` opens the main window on it,
-checks that samples arrive and plots redraw, and exits 0 (for packaging smoke tests).
+checks that samples arrive and plots redraw, and exits 0 (for packaging smoke tests);
+with ``--screenshots DIR`` it drives the whole wizard instead and saves one picture per page
+and results tab. ``--report OUT.pdf --recording CAL.csv [--validate VAL.csv]`` writes the
+session report without a window. Without a display the headless modes run offscreen; the
+window itself says that there is no display instead of aborting.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes.util
+import os
 import sys
 
 SELF_TEST_TIMEOUT_MS = 20000
@@ -23,10 +29,63 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="open on the simulated unit, check data flow, exit 0 on success")
     parser.add_argument("--time-scale", type=float, default=1.0, metavar="K",
                         help="simulated unit only: run its motion K times faster (demos)")
+    parser.add_argument("--screenshots", metavar="DIR",
+                        help="with --self-test: drive the whole wizard, save a PNG per page")
+    parser.add_argument("--theme", choices=("system", "light", "dark", "both"),
+                        default="system", help="colour theme (both: screenshots of each, in "
+                        "DIR/light and DIR/dark)")
+    parser.add_argument("--window-size", default="1280x800", metavar="WxH",
+                        help="window size for --screenshots (default 1280x800)")
+    parser.add_argument("--report", metavar="OUT.pdf",
+                        help="write the session report of --recording, without a window")
+    parser.add_argument("--recording", metavar="CAL.csv", help="with --report: the recording")
+    parser.add_argument("--validate", metavar="VAL.csv",
+                        help="with --report: a validation recording (Table 2, Figs. 3-5)")
     parser.add_argument("--units", type=int, metavar="N",
                         help="open the set window with N units (several units in one session)")
     parser.add_argument("--version", action="version", version=f"magcal {magcal.__version__}")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if args.report and not args.recording:
+        parser.error("--report needs --recording CAL.csv")
+    if args.screenshots and not args.self_test:
+        parser.error("--screenshots goes with --self-test")
+    return args
+
+
+# Qt's xcb platform plugin loads these; without them Qt aborts (and blames xcb-cursor0).
+XCB_LIBRARIES = ("xcb-cursor", "xcb-icccm", "xcb-keysyms", "xkbcommon-x11", "xcb-xkb",
+                 "xcb-render-util", "xcb-image", "xcb-randr", "xcb-shape")
+XCB_PACKAGES = ("libxcb-cursor0 libxcb-icccm4 libxcb-keysyms1 libxkbcommon-x11-0 libxcb-xkb1 "
+                "libxcb-render-util0 libxcb-image0 libxcb-randr0 libxcb-shape0")
+
+
+def display_problem() -> str:
+    """'' when Qt can open a window here, else why not (Linux/X11 only; elsewhere '')."""
+    if not sys.platform.startswith("linux") or os.environ.get("QT_QPA_PLATFORM"):
+        return ""
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return "no display (DISPLAY and WAYLAND_DISPLAY are not set)"
+    if os.environ.get("WAYLAND_DISPLAY") and not os.environ.get("DISPLAY"):
+        return ""
+    missing = [name for name in XCB_LIBRARIES if ctypes.util.find_library(name) is None]
+    if missing:
+        return (f"the X11 libraries Qt needs are missing ({', '.join(missing)}): install "
+                f"them, on Debian/Ubuntu: apt-get install {XCB_PACKAGES}")
+    return ""
+
+
+def choose_platform(args) -> str:
+    """Headless modes fall back to the offscreen platform; the window cannot: its message."""
+    problem = display_problem()
+    if not problem:
+        return ""
+    if args.report or args.self_test:
+        os.environ["QT_QPA_PLATFORM"] = "offscreen"
+        if args.self_test:
+            print(f"magcal-studio: {problem}: running offscreen", file=sys.stderr)
+        return ""
+    return (f"magcal-studio: cannot open a window: {problem}. Run it in a desktop session, "
+            "or use --self-test or --report, which run without a display.")
 
 
 def self_test(window, app) -> int:
@@ -54,8 +113,56 @@ def self_test(window, app) -> int:
     return status["code"]
 
 
+def run_report(args) -> int:
+    from magcal.errors import CalibrationRefused, InputError
+
+    from .report import headless_report
+    try:
+        path = headless_report(args.report, args.recording, args.validate)
+    except InputError as exc:
+        print(f"magcal-studio: {exc}", file=sys.stderr)
+        return 2
+    except CalibrationRefused as exc:
+        print(f"magcal-studio: the calibration was refused: {exc}", file=sys.stderr)
+        return 3
+    print(f"report written: {path}")
+    return 0
+
+
+def run_screenshots(args, app, make_window) -> int:
+    from .screenshots import ScreenshotDrive
+    from .widgets.theme import apply_theme
+    width, height = (int(v) for v in args.window_size.lower().split("x"))
+    themes = ("light", "dark") if args.theme == "both" else (args.theme,)
+    status = 0
+    for theme in themes:
+        if theme != "system":
+            apply_theme(app, theme)
+        window = make_window()
+        window.resize(width, height)
+        window.show()
+        directory = args.screenshots if len(themes) == 1 else os.path.join(args.screenshots,
+                                                                           theme)
+        codes = []
+
+        def done(code, window=window):
+            codes.append(code)
+            window.close()
+            app.quit()
+
+        drive = ScreenshotDrive(window, directory, width, done)
+        drive.start()
+        app.exec()
+        status = max(status, codes[0] if codes else 1)
+    return status
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    refusal = choose_platform(args)
+    if refusal:
+        print(refusal, file=sys.stderr)
+        return 2
     from PySide6.QtCore import QCoreApplication, Qt
     from PySide6.QtGui import QIcon
     from PySide6.QtWidgets import QApplication
@@ -64,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from .main_window import MainWindow
     from .settings import APPLICATION, ORGANISATION
-    from .widgets.theme import apply_plot_theme
+    from .widgets.theme import apply_plot_theme, apply_theme
     # pyqtgraph caches its GL shader programs: every GL view must share one context group.
     QCoreApplication.setAttribute(Qt.ApplicationAttribute.AA_ShareOpenGLContexts)
     app = QApplication.instance() or QApplication(sys.argv[:1])
@@ -73,12 +180,20 @@ def main(argv: list[str] | None = None) -> int:
     app.setDesktopFileName("magcal-studio")  # matches packaging/magcal-studio.desktop
     app.setWindowIcon(QIcon(str(resource_path("icons", "magcal.svg"))))
     apply_plot_theme()
+    if args.report:
+        return run_report(args)
+    if args.theme in ("light", "dark") and not args.screenshots:
+        apply_theme(app, args.theme)
+    make_window = lambda: MainWindow(  # noqa: E731
+        time_scale=args.time_scale, simulated=args.simulated or args.self_test)
+    if args.screenshots:
+        return run_screenshots(args, app, make_window)
     if args.units:
         from .unit_set.window import UnitSetWindow
         window = UnitSetWindow(max(1, args.units), time_scale=args.time_scale)
         window.show()
         return app.exec()
-    window = MainWindow(time_scale=args.time_scale, simulated=args.simulated or args.self_test)
+    window = make_window()
     window.show()
     if args.self_test:
         return self_test(window, app)

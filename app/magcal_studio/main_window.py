@@ -189,12 +189,12 @@ class MainWindow(QMainWindow):
             self.messages.show_message("no sensor unit connected: connect one on the Connect "
                                        "page, then record the validation motion", "warn")
             return
-        self.validating = True
+        self.validating = self.motion_page.validation = True
         self.go(self.pages.index(self.still_page))
 
     def _motion_stopped(self) -> None:
         if self.validating:
-            self.validating = False
+            self.validating = self.motion_page.validation = False
             self.validate_with(self.context.unit.last_recording)
             self.go(self.pages.index(self.results_page))
             return

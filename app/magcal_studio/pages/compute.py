@@ -78,6 +78,7 @@ class ComputePage(Page):
 
     def _on_finished(self, result) -> None:
         self.outcome = "done"
+        self.context.messages.hide()  # an earlier refusal is not about these results
         for method, reason in result.refusals.items():
             self.context.messages.show_message(
                 f"{tasks.method_label(method)} refused: {reason}", "warn")

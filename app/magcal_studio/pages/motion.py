@@ -24,6 +24,10 @@ from .base import Page
 
 log = logging.getLogger("magcal_studio")
 GUIDANCE_MS = 500
+# The first phases rotate about one axis at a time: the motion cannot be calibrated then, and
+# saying so in red would scold an athlete doing exactly what was asked. Only after this long
+# is "cannot calibrate yet" a problem worth showing.
+GRACE_S = 20.0
 LIVE_FIT_MS = 2000
 
 
@@ -57,6 +61,7 @@ class MotionPage(Page):
         self._fit_timer = QTimer(self, interval=LIVE_FIT_MS, timeout=self._request_fit)
         self._jobs = {"guidance": None, "fit": None}
         self.running = False
+        self.validation = False  # set by the window: this motion validates the calibrations
         context.unit.disconnected.connect(self._on_disconnected)
 
     def _build(self) -> None:
@@ -109,7 +114,15 @@ class MotionPage(Page):
         for bar in self.axis_bars:
             bar.setValue(0)
         self.readiness.set("keep moving", "idle")
-        self.stop_button.setText("&Stop and compute")
+        self.readiness.setToolTip("")
+        self.heading.setText("Validation motion" if self.validation else self.title)
+        self.stop_button.setText("&Stop and validate" if self.validation else
+                                 "&Stop and compute")
+        # A validation motion is scored only once it has the rotations a calibration needs:
+        # stopping earlier would give a Table 2 of too little motion.
+        self.stop_button.setEnabled(not self.validation)
+        self.stop_button.setToolTip("available once the badge says 'ready'" if
+                                    self.validation else "")
         self.running = True
         for timer in (self._guidance_timer, self._fit_timer):
             timer.start()
@@ -181,16 +194,20 @@ class MotionPage(Page):
                                     self.calibration else "coverage appears once method 1 has a "
                                     "first estimate")
         self.hint.setText(guidance.hint)
-        self.reason.setText("" if guidance.can_calibrate else
+        early = guidance.duration_s < GRACE_S
+        self.reason.setText("" if guidance.can_calibrate or early else
                             f"Cannot calibrate yet: {guidance.reason}.")
+        self.readiness.setToolTip("" if guidance.can_calibrate else guidance.reason)
         if guidance.ready:
             self.readiness.set("ready: you can stop", "pass")
+            self.stop_button.setEnabled(True)
             self.stop_button.setDefault(True)
         elif guidance.can_calibrate:
             self.readiness.set("calibratable, keep moving", "warn")
+        elif early:
+            self.readiness.set("keep moving", "idle")
         else:
             self.readiness.set("cannot calibrate yet", "fail")
-            self.readiness.setToolTip(guidance.reason)
 
     def show_fit(self, calibration) -> None:
         if calibration is None or not self.running:

@@ -7,9 +7,8 @@ from pathlib import Path
 
 import numpy as np
 from PySide6.QtCore import Qt, QTimer, Signal
-from PySide6.QtGui import QFontDatabase
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QHBoxLayout, QHeaderView,
-                               QLabel, QPlainTextEdit, QPushButton, QSlider, QTableWidget,
+                               QLabel, QPushButton, QSlider, QTableWidget,
                                QTableWidgetItem, QTabWidget, QTreeWidget, QTreeWidgetItem,
                                QVBoxLayout, QWidget)
 
@@ -18,13 +17,16 @@ from magcal.guidance import quality_verdicts
 from magcal.profile import build_profile, write_profile
 
 from .. import library, tasks
-from ..widgets.orientation3d import make_orientation_view
+from ..figures import PostureFigures, build, from_report
+from ..widgets.orientation3d import Body, make_orientation_view
 from ..widgets.plots import ConvergencePlot, PosturePlot
-from ..widgets.theme import state_colour
+from ..widgets.tables import ValidationTables
+from ..widgets.theme import SERIES_COLOURS, state_colour
 from .base import Page
 
 log = logging.getLogger("magcal_studio")
 REPLAY_MS = 33
+REPLAY_HZ = 30.0  # frames of the 3D replay per second of recording
 TABLE1_ROWS = [("sensitivity", axis, f"G{axis}") for axis in "xyz"] + \
     [("offset", axis, f"B{axis} (raw)") for axis in "xyz"] + \
     [("alignment_zyz_deg", name, f"{symbol} (deg)")
@@ -65,8 +67,9 @@ class ResultsPage(Page):
         self.quality.setHeaderLabels(["method / number", "value", "verdict", "reason"])
         self.convergence = ConvergencePlot()
         self.posture = PosturePlot()
-        self.table2 = QPlainTextEdit(readOnly=True)
-        self.table2.setFont(QFontDatabase.systemFont(QFontDatabase.SystemFont.FixedFont))
+        self.table2 = ValidationTables()
+        self.figures: PostureFigures | None = None
+        self._frames = np.zeros(0, dtype=int)  # the samples the 3D replay steps through
         self.tabs.addTab(self.table1, "Table 1")
         self.tabs.addTab(self.quality, "Quality")
         self.tabs.addTab(self.convergence, "Convergence")
@@ -84,9 +87,20 @@ class ResultsPage(Page):
         self.frame = QSlider(Qt.Orientation.Horizontal)
         self.frame.valueChanged.connect(self._show_frame)
         self.frame_label = QLabel()
+        self.frame_label.setMinimumWidth(self.frame_label.fontMetrics().horizontalAdvance(
+            "0000.0 s"))
+        self.posture.cursor_moved.connect(self._cursor_moved)
+        self.posture.series_toggled.connect(lambda: self._show_frame(self.frame.value()))
         controls = QHBoxLayout()
         for widget in (self.play, self.frame, self.frame_label):
             controls.addWidget(widget)
+        self.shaded = QComboBox(toolTip="The series drawn as the shaded segment; the other "
+                                "series ticked in the posture tab are outlines (with a "
+                                "reference only: without one their headings differ)")
+        self.shaded.setSizeAdjustPolicy(QComboBox.SizeAdjustPolicy.AdjustToContents)
+        self.shaded.currentTextChanged.connect(lambda _: self._show_frame(self.frame.value()))
+        controls.addWidget(QLabel("shaded:"))
+        controls.addWidget(self.shaded)
         layout = QVBoxLayout(tab)
         layout.addWidget(self.orientation, 1)
         layout.addLayout(controls)
@@ -129,14 +143,33 @@ class ResultsPage(Page):
         self._fill_table1(result)
         self._fill_quality(result)
         self.convergence.show_histories(labels)
-        self.posture.show_estimates(result.posture_time, result.posture_euler)
+        self.figures = None
         self.show_report(result.report)
-        self.frame.setRange(0, max(0, len(result.replay_time) - 1))
-        self.frame.setValue(0)
-        self._show_frame(0)
 
     def show_report(self, report) -> None:
-        self.table2.setPlainText(report.to_text() if report else "")
+        """Table 2 and, when it has a reference, Figs. 3-5 and the 3D replay of ``report``
+        (a validation trial replaces the calibration recording there)."""
+        self.table2.show_report(report)
+        if report is not None and report.rows:
+            self.show_figures(from_report(report))
+        elif self.figures is None and self.result is not None:
+            self.show_figures(build(self.result.recording.name, self.result.posture_time,
+                                    self.result.posture_euler))
+
+    def show_figures(self, figures: PostureFigures) -> None:
+        self.figures = figures
+        self.posture.show_figures(figures)
+        self.shaded.blockSignals(True)
+        self.shaded.clear()
+        self.shaded.addItems(list(figures.euler))
+        self.shaded.setCurrentIndex(0 if figures.has_reference else self.shaded.count() - 1)
+        self.shaded.blockSignals(False)
+        time = figures.time
+        rate = 1.0 / np.median(np.diff(time)) if len(time) > 1 else REPLAY_HZ
+        self._frames = np.arange(0, len(time), max(1, int(round(rate / REPLAY_HZ))))
+        self.frame.setRange(0, max(0, len(self._frames) - 1))
+        self.frame.setValue(0)
+        self._show_frame(0)
 
     def _fill_table1(self, result: tasks.SessionResult) -> None:
         sensor = self.context.unit.sensor
@@ -197,10 +230,33 @@ class ResultsPage(Page):
         self.frame.setValue(self.frame.value() + 1)
 
     def _show_frame(self, index: int) -> None:
-        if self.result is None or not len(self.result.replay_matrices):
+        if self.figures is None or not len(self._frames):
             return
-        self.orientation.set_rotation(self.result.replay_matrices[index])
-        self.frame_label.setText(f"{self.result.replay_time[index]:.1f} s")
+        sample = self._frames[min(index, len(self._frames) - 1)]
+        seconds = float(self.figures.time[sample])
+        self.orientation.set_bodies(self.replay_bodies(sample))
+        self.orientation.set_caption(f"{self.figures.source}, t = {seconds:.1f} s")
+        self.frame_label.setText(f"{seconds:.1f} s")
+        self.posture.set_cursor(seconds)
+
+    def replay_bodies(self, sample: int) -> list[Body]:
+        """The chosen series shaded; with a reference, the other ticked series as outlines
+        in their plot colours (they share its world frame)."""
+        rotations = self.figures.rotations(sample)
+        chosen = self.shaded.currentText()
+        others = [name for name in self.posture.shown() if name in rotations
+                  and name != chosen] if self.figures.has_reference else []
+        shown = ([chosen] if chosen in rotations else []) + others
+        estimators = self.figures.estimators
+        colour = lambda name: ("" if name not in estimators else  # noqa: E731
+                               SERIES_COLOURS[estimators.index(name) % len(SERIES_COLOURS)])
+        return [Body(name, rotations[name], colour(name)) for name in shown]
+
+    def _cursor_moved(self, seconds: float) -> None:
+        if self.figures is None or not len(self._frames):
+            return
+        sample = self.figures.at(seconds)
+        self.frame.setValue(int(np.searchsorted(self._frames, sample)))
 
     def leaving(self) -> None:
         self.play.setChecked(False)

@@ -34,19 +34,30 @@ def describe(doc: dict) -> str:
     return "\n".join(lines)
 
 
+def _when(doc: dict) -> str:
+    """'2026-12-15 11:44' (UTC): minutes are enough to tell a session's profiles apart."""
+    return doc.get("created_utc", "")[:16].replace("T", " ")
+
+
 def compare(docs: list[dict]) -> str:
-    lines = []
+    """The profiles side by side, one column each (A, B, ...), one row per axis: narrow
+    enough for the library dock, never wrapped."""
+    letters = "ABCDEFGH"[:len(docs)]
+    lines = [f"{letter}: {doc['method']}, {_when(doc)} UTC" for letter, doc in zip(letters, docs)]
+    header = "".join(f"{letter:>11}" for letter in letters)
+    if len(docs) == 2:
+        header += f"{'B - A':>11}"
     for key, label in COMPARED:
         rows = [d["calibration"].get(key) for d in docs]
         if any(r is None for r in rows):
             continue
-        lines.append(label)
-        for doc, row in zip(docs, rows):
-            lines.append(f"  {doc['created_utc'][:19]} {doc['method']:>10}: "
-                         + "  ".join(f"{v:10.4g}" for v in row))
-        if len(rows) == 2:
-            lines.append(f"  {'difference':>31}: "
-                         + "  ".join(f"{b - a:10.4g}" for a, b in zip(*rows)))
+        lines += ["", label, f"{'':6}{header}"]
+        for axis, values in enumerate(zip(*rows)):
+            name = "xyz"[axis] if key != "alignment_zyz_deg" else ("psi", "theta", "phi")[axis]
+            cells = "".join(f"{v:>11.5g}" for v in values)
+            if len(values) == 2:
+                cells += f"{values[1] - values[0]:>11.4g}"
+            lines.append(f"{name:<6}{cells}")
     return "\n".join(lines)
 
 
@@ -60,6 +71,8 @@ class LibraryView(QWidget):
         self.tree.itemSelectionChanged.connect(self.show_selection)
         self.details = QPlainTextEdit(readOnly=True)
         self.details.setFont(QFontDatabase.systemFont(QFontDatabase.SystemFont.FixedFont))
+        # Columns of numbers: scroll sideways rather than wrap them into an unreadable heap.
+        self.details.setLineWrapMode(QPlainTextEdit.LineWrapMode.NoWrap)
         buttons = QHBoxLayout()
         for text, slot in (("Refresh", self.refresh), ("Delete...", self.delete_selected)):
             button = QPushButton(text)
@@ -79,7 +92,7 @@ class LibraryView(QWidget):
         for unit, entries in library.list_library().items():
             top = QTreeWidgetItem([unit])
             for entry in entries:
-                item = QTreeWidgetItem([entry.created_utc[:19].replace("T", " ") or
+                item = QTreeWidgetItem([entry.created_utc[:16].replace("T", " ") or
                                         entry.path.name, entry.athlete_id, entry.segment,
                                         entry.method or "unreadable"])
                 item.setData(0, Qt.ItemDataRole.UserRole, entry)
@@ -88,6 +101,11 @@ class LibraryView(QWidget):
         self.tree.expandAll()
         for column in range(4):
             self.tree.resizeColumnToContents(column)
+        for index in range(self.tree.topLevelItemCount()):
+            unit = self.tree.topLevelItem(index)
+            for child in range(unit.childCount()):
+                item = unit.child(child)
+                item.setToolTip(0, str(item.data(0, Qt.ItemDataRole.UserRole).path))
 
     def entries(self) -> list[library.LibraryEntry]:
         return [e for e in (i.data(0, Qt.ItemDataRole.UserRole)

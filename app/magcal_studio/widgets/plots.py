@@ -8,15 +8,17 @@ from __future__ import annotations
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtGui import QPalette
-from PySide6.QtWidgets import QVBoxLayout, QWidget
+from PySide6.QtCore import Qt, Signal
+from PySide6.QtGui import QIcon, QPainter, QPalette, QPen, QPixmap
+from PySide6.QtWidgets import (QHBoxLayout, QLabel, QListWidget, QListWidgetItem, QVBoxLayout,
+                               QWidget)
 
-from ..report_plot import continuous_yaw
-from .theme import AXIS_PENS, align_left_axes, palette_colour, series_pen
+from .. import figures
+from .theme import AXIS_PENS, SERIES_COLOURS, align_left_axes, palette_colour
 
 PARAMETERS = (("sensitivity", "sensitivity G (raw per unit field)"), ("offset", "offset B (raw)"))
 LIVE_TITLES = ("sensitivity G", "offset B (raw)")  # the live plot is narrow: short titles
-ANGLES = ("roll", "pitch", "yaw")
+ANGLES = figures.ANGLES
 
 
 class _Stack(QWidget):
@@ -100,13 +102,22 @@ class ConvergencePlot(_Stack):
 class LiveEstimatePlot(_Stack):
     """Method 1's estimates, re-run on the motion so far, against elapsed time."""
 
+    WAITING = ("Method 1 runs every few seconds once the motion so far can be calibrated; "
+               "its estimates appear here.")
+
     def __init__(self, parent=None):
-        super().__init__(LIVE_TITLES, parent=parent)  # a few points: no clipping, no thinning
+        # a few points: no clipping, no thinning; a legend row names the axes
+        super().__init__(LIVE_TITLES, legend_columns=3, parent=parent)
         self.plots[-1].setLabel("bottom", "motion time", units="s")
         self.curves = [[plot.plot(pen=pg.mkPen(AXIS_PENS[a], width=2), symbol="o",
                                   symbolSize=5, symbolPen=None, symbolBrush=AXIS_PENS[a])
                         for a in range(3)]
                        for plot in self.plots]
+        for axis, curve in enumerate(self.curves[0]):
+            self.name_curve(curve, "xyz"[axis])
+        self.waiting = QLabel(self.WAITING, wordWrap=True)
+        self.waiting.setAlignment(Qt.AlignmentFlag.AlignCenter)
+        self.layout().addWidget(self.waiting)
         self.reset()
 
     def reset(self) -> None:
@@ -115,8 +126,12 @@ class LiveEstimatePlot(_Stack):
         for curves in self.curves:
             for curve in curves:
                 curve.setData([], [])
+        self.layout_widget.hide()  # no empty 0..1 axes before the first estimate
+        self.waiting.show()
 
     def add(self, elapsed_s: float, calibration) -> None:
+        self.layout_widget.show()
+        self.waiting.hide()
         self.time.append(elapsed_s)
         self.values["sensitivity"].append(calibration.sensitivity)
         self.values["offset"].append(calibration.offset)
@@ -126,28 +141,131 @@ class LiveEstimatePlot(_Stack):
                 curve.setData(self.time, values[:, axis])
 
 
-class PosturePlot(_Stack):
-    """Roll, pitch and yaw over time for each estimator (the paper's Figs. 3-5)."""
+def _swatch(colour, dashed: bool = False) -> QIcon:
+    """A short line in the series' colour, for the series list."""
+    pixmap = QPixmap(24, 12)
+    pixmap.fill(Qt.GlobalColor.transparent)
+    painter = QPainter(pixmap)
+    painter.setPen(QPen(colour, 3, Qt.PenStyle.DashLine if dashed else Qt.PenStyle.SolidLine))
+    painter.drawLine(1, 6, 23, 6)
+    painter.end()
+    return QIcon(pixmap)
+
+
+class PosturePlot(QWidget):
+    """Roll, pitch and yaw over time for each estimator against the reference (the paper's
+    Figs. 3-5) and the heading error over time; a checkable list shows and hides series; a
+    time cursor (drag it) is shared with the 3D replay."""
+
+    cursor_moved = Signal(float)   # seconds
+    series_toggled = Signal()
 
     def __init__(self, parent=None):
-        super().__init__([f"{a} (deg)" for a in ANGLES], legend_columns=4, parent=parent)
-        self.thin_long_curves()
+        super().__init__(parent)
+        titles = [f"{a} (deg)" for a in ANGLES] + ["heading error (deg)"]
+        self.stack = _Stack(titles)
+        self.stack.thin_long_curves()
+        self.plots = self.stack.plots
+        self.layout_widget = self.stack.layout_widget
         self.plots[-1].setLabel("bottom", "time", units="s")
+        self.title = QLabel(wordWrap=True)
+        self.series = QListWidget(toolTip="Tick a series to show it (also in the 3D replay)")
+        self.series.itemChanged.connect(self._toggled)
+        self.series.setSizeAdjustPolicy(QListWidget.SizeAdjustPolicy.AdjustToContents)
+        self.cursors = []
+        for plot in self.plots:
+            line = pg.InfiniteLine(angle=90, movable=True, pen=pg.mkPen(
+                palette_colour(QPalette.ColorRole.Highlight), width=1.5))
+            line.sigPositionChanged.connect(self._cursor_dragged)
+            plot.addItem(line, ignoreBounds=True)
+            self.cursors.append(line)
+        self.curves: dict[str, list] = {}
+        self.figures = None
+        side = QVBoxLayout()
+        side.addWidget(QLabel("Series"))
+        side.addWidget(self.series, 1)
+        right = QVBoxLayout()
+        right.addWidget(self.title)
+        right.addWidget(self.stack, 1)
+        layout = QHBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addLayout(side)
+        layout.addLayout(right, 1)
 
-    def show_estimates(self, time: np.ndarray, euler: dict[str, np.ndarray]) -> None:
-        self.clear()
-        like = euler.get("reference", np.zeros((len(time), 3)))[:, 2]
-        like = np.where(np.isfinite(like), like, 0.0)
-        estimates = [name for name in euler if name != "reference"]
-        for name, angles in euler.items():
-            angles = angles.copy()
-            angles[:, 2] = continuous_yaw(angles[:, 2], like)
-            reference = name == "reference"
-            pen = (pg.mkPen(palette_colour(QPalette.ColorRole.Text), width=2,
-                            style=pg.QtCore.Qt.PenStyle.DashLine) if reference
-                   else series_pen(estimates.index(name)))
-            curves = [plot.plot(time, angles[:, axis], pen=pen, connect="finite")
-                      for axis, plot in enumerate(self.plots)]
-            for curve in curves if reference else ():
-                curve.setZValue(1)  # the reference stays visible on top of the estimates
-            self.name_curve(curves[0], name)
+    def colour(self, name: str):
+        if name == figures.REFERENCE:
+            return palette_colour(QPalette.ColorRole.Text)
+        return pg.mkColor(SERIES_COLOURS[self.figures.estimators.index(name)
+                                         % len(SERIES_COLOURS)])
+
+    def show_figures(self, data) -> None:
+        """Draw a :class:`magcal_studio.figures.PostureFigures`."""
+        self.figures = data
+        for plot in self.plots:
+            for item in list(plot.listDataItems()):
+                plot.removeItem(item)
+        self.curves = {}
+        self.series.blockSignals(True)
+        self.series.clear()
+        what = "against the reference" if data.has_reference else "(no reference)"
+        self.title.setText(f"{data.source}: roll, pitch and yaw per estimator {what}; "
+                           "roll and yaw wrapped around the reference's mean, heading offset "
+                           "removed" if data.has_reference else
+                           f"{data.source}: roll, pitch and yaw per estimator (no reference: "
+                           "no heading error)")
+        for name, angles in data.euler.items():
+            self._add_series(name, angles)
+        self.series.blockSignals(False)
+        self.plots[-1].setVisible(data.has_reference)
+        self.set_cursor(0.0)
+        for plot in self.plots:
+            plot.enableAutoRange()
+
+    def _add_series(self, name: str, angles: np.ndarray) -> None:
+        reference = name == figures.REFERENCE
+        colour = self.colour(name)
+        pen = pg.mkPen(colour, width=2 if reference else 1.5,
+                       style=Qt.PenStyle.DashLine if reference else Qt.PenStyle.SolidLine)
+        time = self.figures.time
+        curves = []
+        for axis, plot in enumerate(self.plots[:3]):
+            t, y = ((time, angles[:, axis]) if axis not in figures.WRAPPED
+                    else figures.gaps_at_wraps(time, angles[:, axis]))
+            curves.append(plot.plot(t, y, pen=pen, connect="finite"))
+        if name in self.figures.heading_error:
+            curves.append(self.plots[3].plot(time, self.figures.heading_error[name], pen=pen,
+                                              connect="finite"))
+        for curve in curves if reference else ():
+            curve.setZValue(1)  # the reference stays visible on top of the estimates
+        self.curves[name] = curves
+        item = QListWidgetItem(_swatch(colour, reference), name)
+        item.setFlags(item.flags() | Qt.ItemFlag.ItemIsUserCheckable)
+        item.setCheckState(Qt.CheckState.Checked)
+        self.series.addItem(item)
+
+    def shown(self) -> list[str]:
+        """The ticked series, in list order."""
+        items = (self.series.item(i) for i in range(self.series.count()))
+        return [i.text() for i in items if i.checkState() == Qt.CheckState.Checked]
+
+    def set_shown(self, names) -> None:
+        for i in range(self.series.count()):
+            item = self.series.item(i)
+            item.setCheckState(Qt.CheckState.Checked if item.text() in names
+                               else Qt.CheckState.Unchecked)
+
+    def _toggled(self, item) -> None:
+        visible = item.checkState() == Qt.CheckState.Checked
+        for curve in self.curves.get(item.text(), ()):
+            curve.setVisible(visible)
+        self.series_toggled.emit()
+
+    def set_cursor(self, seconds: float) -> None:
+        for line in self.cursors:
+            line.blockSignals(True)
+            line.setValue(seconds)
+            line.blockSignals(False)
+
+    def _cursor_dragged(self, line) -> None:
+        self.set_cursor(line.value())
+        self.cursor_moved.emit(float(line.value()))

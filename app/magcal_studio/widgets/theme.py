@@ -38,3 +38,24 @@ def align_left_axes(plots) -> None:
     """One left-axis width for plots stacked in a column (tick labels such as -1000 fit)."""
     for plot in plots:
         plot.getAxis("left").setWidth(AXIS_WIDTH_PX)
+
+
+THEMES = ("light", "dark")
+
+
+def apply_theme(app, name: str) -> None:
+    """Fusion with a light or a dark palette (screenshots, ``--theme``); the plots follow."""
+    from PySide6.QtGui import QColor
+    app.setStyle("Fusion")
+    if name == "dark":
+        palette = QPalette(QColor(53, 53, 56))  # derives every role from a dark button colour
+        for role, rgb in ((QPalette.ColorRole.Base, (30, 30, 32)),
+                          (QPalette.ColorRole.Text, (220, 220, 220)),
+                          (QPalette.ColorRole.WindowText, (220, 220, 220)),
+                          (QPalette.ColorRole.ButtonText, (220, 220, 220)),
+                          (QPalette.ColorRole.Highlight, (42, 130, 218))):
+            palette.setColor(role, QColor(*rgb))
+    else:
+        palette = app.style().standardPalette()
+    app.setPalette(palette)
+    apply_plot_theme()
