@@ -1,24 +1,39 @@
 """Sensor-unit connection benchmark: loss, decoder throughput, latency, fault accounting.
 
+Several units live (8 x 200 Hz, 60 s; --quick: 10 s) over each transport (pty, loopback
+socket): the units run in a child process (as real units are outside the recorder), each port
+has its own reader thread that decodes and streams a recording to disk, as
+``magcal record --port ... -o DIR`` does. Per unit: frames sent, received, lost, sequence
+gaps; the recorder's CPU use (process time over wall time, all threads); latency from the
+unit's write to the reader's read (same monotonic clock in both processes) and the reader's
+time to decode and queue one read.
+
 Over a real pseudo-terminal (EmulatedUnit -> pty -> pyserial -> Acquisition):
   * samples sent vs received at 200 Hz and 1000 Hz (binary-v1), end-to-end latency
     (emulator's send time to the reader's arrival time, same monotonic clock);
   * with 1 % garbage bursts and 1 % corrupted frames: good frames kept, bad ones counted.
 Offline: decoder throughput per protocol in samples per CPU-second (time.process_time).
 
-    python benchmarks/bench_device.py            # 10 s per pty run
-    python benchmarks/bench_device.py --quick    # 2 s per pty run (smoke test)
+    python benchmarks/bench_device.py            # 8 units x 60 s; 10 s per single-unit run
+    python benchmarks/bench_device.py --quick    # 8 units x 10 s; 2 s per single-unit run
+    python benchmarks/bench_device.py --units 4 --rate 500 --multi-seconds 20
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
 from magcal.device.acquisition import Acquisition
-from magcal.device.emulator import SampleSource
+from magcal.device.emulator import EmulatedUnit, SampleSource, ptys_available
 from magcal.device.protocols import PROTOCOLS, make_decoder, make_encoder, sensor_for_protocol
 
 
@@ -48,10 +63,120 @@ def decoder_throughput(protocol: str, n: int = 100_000, chunk: int = 4096) -> fl
     return n / elapsed
 
 
+def serve_units(count: int, rate: float, seconds: float, transport: str, folder: Path) -> None:
+    """The child process: ``count`` paused units; prints their ports, streams on 'go' (stdin),
+    then saves each unit's send log and counts in ``folder``."""
+    units = [EmulatedUnit("binary-v1", rate, seed=k + 1, seconds=seconds, transport=transport,
+                          log_send_times=True).start(paused=True) for k in range(count)]
+    print(json.dumps([u.port for u in units]), flush=True)
+    sys.stdin.readline()
+    cpu0, wall0 = time.process_time(), time.monotonic()
+    for unit in units:
+        unit.resume()
+    for unit in units:
+        unit.wait()
+    cpu, wall = time.process_time() - cpu0, time.monotonic() - wall0
+    counts = {}
+    for k, unit in enumerate(units):
+        np.save(folder / f"send_{k}.npy", np.array([t for _, t in unit.send_log]))
+        counts[unit.unit_id] = {"sent": unit.stats.sent, "lost_bytes": unit.stats.lost_bytes}
+    (folder / "units.json").write_text(json.dumps({"units": counts, "cpu_s": cpu,
+                                                   "wall_s": wall}))
+
+
+def units_live(count: int, rate: float, seconds: float, transport: str) -> dict:
+    """``count`` units streamed live into one recorder (this process); see the docstring."""
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        child = subprocess.Popen(
+            [sys.executable, __file__, "--serve", str(count), str(rate), str(seconds), transport,
+             str(folder)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        ports = json.loads(child.stdout.readline())
+        units = [Acquisition(port, "binary-v1", rate_hz=rate) for port in ports]
+        for acq in units:
+            acq.record_identified(lambda info, f=folder: f / f"{info.get('unit_id', 'x')}.csv")
+            acq.start()
+        cpu0, wall0 = time.process_time(), time.monotonic()
+        child.stdin.write("go\n")
+        child.stdin.flush()
+        for acq in units:
+            acq.wait(seconds + 30)
+        cpu, wall = time.process_time() - cpu0, time.monotonic() - wall0
+        child.wait(30)
+        served = json.loads((folder / "units.json").read_text())
+        rows = [_unit_row(k, acq, served, folder) for k, acq in enumerate(units)]
+        for acq in units:
+            acq.stop()
+    return {"rows": rows, "cpu": cpu, "wall": wall, "child_cpu": served["cpu_s"],
+            "child_wall": served["wall_s"]}
+
+
+def _unit_row(k: int, acq: Acquisition, served: dict, folder: Path) -> dict:
+    samples, stats = acq.buffer.drain(), acq.stats
+    unit_id = acq.device_info.get("unit_id", "?")
+    sent_at = np.load(folder / f"send_{k}.npy")
+    row = {"unit": unit_id, "sent": served["units"][unit_id]["sent"], "received": len(samples),
+           "gaps": stats.dropped, "crc": stats.crc_errors, "written": acq.last_writer.samples,
+           "latency_ms": (float("nan"),) * 3,
+           "decode_us": 1e6 * stats.decode_s / max(stats.samples, 1),
+           "max_decode_ms": stats.max_decode_ms}
+    if len(samples) == len(sent_at):
+        latency = 1e3 * (samples.arrival - sent_at)
+        row["latency_ms"] = (np.median(latency), np.percentile(latency, 99), latency.max())
+    return row
+
+
+def print_units_live(count: int, rate: float, seconds: float) -> None:
+    print(f"{count} units x {rate:g} Hz live for {seconds:g} s, binary-v1, one reader thread "
+          "per unit, recordings streamed to disk")
+    print(f"{'transport':>9} {'unit':>9} {'sent':>7} {'received':>9} {'written':>8} "
+          f"{'lost':>5} {'gaps':>5} {'latency ms median':>18} {'p99':>6} {'max':>6} "
+          f"{'decode us/sample':>17} {'max ms':>7}")
+    load = _load()
+    transports = ["pty", "socket"] if ptys_available() else ["socket"]
+    for transport in transports:
+        result = units_live(count, rate, seconds, transport)
+        for r in result["rows"]:
+            median, p99, worst = r["latency_ms"]
+            print(f"{transport:>9} {r['unit']:>9} {r['sent']:7d} {r['received']:9d} "
+                  f"{r['written']:8d} {r['sent'] - r['received']:5d} {r['gaps']:5d} "
+                  f"{median:18.2f} {p99:6.2f} {worst:6.1f} {r['decode_us']:17.1f} "
+                  f"{r['max_decode_ms']:7.2f}")
+        sent = sum(r["sent"] for r in result["rows"])
+        lost = sum(r["sent"] - r["received"] for r in result["rows"])
+        print(f"{transport:>9} {'all':>9} {sent:7d} {sent - lost:9d} {'':8} {lost:5d}   "
+              f"recorder CPU {100 * result['cpu'] / result['wall']:.0f} % of one core "
+              f"({result['cpu']:.1f} s in {result['wall']:.1f} s); emulators (child) "
+              f"{100 * result['child_cpu'] / result['child_wall']:.0f} %")
+    print(f"machine: {_cores()} cores; load average (1, 5, 15 min) before: "
+          f"{', '.join(f'{x:.1f}' for x in load)}\n")
+
+
+def _cores() -> int:
+    return os.cpu_count() or 0
+
+
+def _load() -> tuple[float, ...]:
+    return os.getloadavg() if hasattr(os, "getloadavg") else ()
+
+
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "--serve":
+        count, rate, seconds, transport, folder = sys.argv[2:7]
+        serve_units(int(count), float(rate), float(seconds), transport, Path(folder))
+        return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="2 s runs instead of 10 s")
-    seconds = 2.0 if parser.parse_args().quick else 10.0
+    parser.add_argument("--quick", action="store_true",
+                        help="10 s for the units live (not 60 s); 2 s single-unit runs (not 10 s)")
+    parser.add_argument("--units", type=int, default=8)
+    parser.add_argument("--rate", type=float, default=200.0)
+    parser.add_argument("--multi-seconds", type=float, help="override the units-live duration")
+    parser.add_argument("--only-multi", action="store_true", help="skip the single-unit runs")
+    args = parser.parse_args()
+    seconds = 2.0 if args.quick else 10.0
+    print_units_live(args.units, args.rate, args.multi_seconds or (10.0 if args.quick else 60.0))
+    if args.only_multi:
+        return
 
     print(f"Loss and latency over a pty, binary-v1, {seconds:g} s per run")
     print(f"{'rate Hz':>8} {'sent':>7} {'received':>9} {'lost':>5} {'gaps':>5} "

@@ -11,8 +11,13 @@ import pytest
 
 from magcal.cli import main
 from magcal.device import emulator as emulator_module
-from magcal.device.emulator import (TRANSPORT_ENV, EmulatedUnit, SampleSource,
-                                    default_transport, unit_config)
+from magcal.device.emulator import (
+    TRANSPORT_ENV,
+    EmulatedUnit,
+    SampleSource,
+    default_transport,
+    unit_config,
+)
 from magcal.device.protocols import make_decoder, make_encoder, sensor_for_protocol
 from magcal.device.writer import meta_path_for
 from magcal.errors import InputError
@@ -108,7 +113,7 @@ def test_unplugged_unit_keeps_its_file_and_the_others_go_on(units, transport, tm
     err = capsys.readouterr().err
     assert status == 1
     assert f"unit SIM-0002 on {lost.port} disconnected" in err and "the other units go on" in err
-    assert "SIM-0001 on" not in err.replace("unit SIM-0001 on", "")  # only the lost one named
+    assert err.count(" disconnected (") == err.count("stopped after") == 1  # only that one
     kept = load_recording(tmp_path / "SIM-0002.csv")
     start = where_in_stream(kept, seed=2, made=int(RATE * 1.5))
     assert start + len(kept) == RATE * 1.5  # up to the unplug, nothing lost

@@ -6,11 +6,11 @@ touches serial ports itself.
 
 from .acquisition import (AcquisitionStats, Acquisition, DeviceEvent, NominalClock, SampleBuffer,
                           Samples, open_port)
-from .emulator import EmulatedUnit, SampleSource
+from .emulator import EmulatedUnit, SampleSource, default_transport, ptys_available
 from .protocols import PROTOCOLS, DecoderStats, make_decoder, make_encoder, sensor_for_protocol
 from .writer import RecordingWriter, meta_path_for
 
 __all__ = ["Acquisition", "AcquisitionStats", "DecoderStats", "DeviceEvent", "EmulatedUnit",
            "NominalClock", "PROTOCOLS", "RecordingWriter", "SampleBuffer", "SampleSource",
-           "Samples", "make_decoder", "make_encoder", "meta_path_for", "open_port",
-           "sensor_for_protocol"]
+           "Samples", "default_transport", "make_decoder", "make_encoder", "meta_path_for",
+           "open_port", "ptys_available", "sensor_for_protocol"]

@@ -215,7 +215,8 @@ class Acquisition:
     @classmethod
     def simulated(cls, protocol: str = "binary-v1", rate_hz: float | None = None,
                   **unit_options) -> "Acquisition":
-        """An acquisition from a new :class:`EmulatedUnit` (real pty + pyserial) that starts
+        """An acquisition from a new :class:`EmulatedUnit` (a real pty, or the loopback socket
+        where ptys are missing, + pyserial) that starts
         streaming when :meth:`start` has opened its port; stopping the acquisition stops the
         unit. ``unit_options`` go to EmulatedUnit (``seconds``, ``garbage``, ``seed``...)."""
         from .emulator import EmulatedUnit

@@ -286,11 +286,10 @@ class EmulatedUnit:
             while not (self._streaming.wait(0.1) or self._stop.is_set()):
                 pass
             start, sent_index = time.monotonic(), 0
-            last_index = math.ceil(end * self.send_rate_hz) if math.isfinite(end) else math.inf
-            while not self._stop.is_set():
+            last_index = (math.ceil(end * self.send_rate_hz - 1e-9) if math.isfinite(end)
+                          else math.inf)  # 1e-9: 1.2 s x 250 Hz is 300 frames, not 301
+            while not self._stop.is_set() and sent_index < last_index:  # every frame due
                 elapsed = time.monotonic() - start
-                if elapsed >= end:
-                    break
                 due = min(int(elapsed * self.send_rate_hz) + 1, last_index)
                 if due > sent_index:
                     self._send(self._frames(due - sent_index), sent_index, elapsed)
@@ -364,7 +363,11 @@ class _PtyLink:
         os.set_blocking(self._master, False)
         port = os.ttyname(self._slave)
         if self.link:
-            self._make_link(port)
+            try:
+                self._make_link(port)
+            except InputError:
+                self.close()
+                raise
             port = str(self.link)
         return port
 
@@ -389,7 +392,7 @@ class _PtyLink:
             empty_polls = empty_polls + 1 if _queued_bytes(self._slave) == 0 else 0
 
     def close(self) -> None:
-        if self.link and self.link.is_symlink():
+        if self.link and self.link.is_symlink() and self._master >= 0:
             self.link.unlink()
         for fd in (self._master, self._slave):
             if fd >= 0:
