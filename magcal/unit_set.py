@@ -13,6 +13,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from .errors import InputError
 from .guidance import SEGMENTS, SIDED_SEGMENTS, Guidance
 from .session import Session, refusal_of, set_document
 
@@ -156,6 +157,15 @@ class UnitOutcome:
         return refusal_of(result)
 
 
+def recording_stem(path: Path) -> str:
+    """``rec`` of ``rec.csv`` or ``rec.csv.gz`` (the profile's name, as the command line)."""
+    name = Path(path).name
+    for suffix in (".csv.gz", ".csv"):
+        if name.endswith(suffix):
+            return name[: -len(suffix)]
+    return Path(name).stem
+
+
 def safe_stem(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-") or "unit"
 
@@ -190,7 +200,11 @@ def export_set(outcomes: list[UnitOutcome], folder: Path, athlete_id: str = "",
     from .serialise import jsonable
 
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot make the folder {folder} ({exc.strerror or exc}): choose "
+                         "another folder for the set") from None
     set_path = check_writable(folder / "set.json", "profile set")
     names: dict[int, str] = {}
     for index, outcome in enumerate(outcomes):
@@ -200,8 +214,8 @@ def export_set(outcomes: list[UnitOutcome], folder: Path, athlete_id: str = "",
         if to_library:
             path = save_to_library(doc, library_root)
         else:
-            stem = safe_stem(Path(outcome.recording).name.split(".")[0]
-                             if outcome.recording else outcome.member.unit_id)
+            stem = safe_stem(recording_stem(outcome.recording) if outcome.recording
+                             else outcome.member.unit_id)
             path = write_profile(doc, folder / f"{stem}.json")
         names[index] = _relative(path, folder)
     doc = set_document(set_entries(outcomes, names, athlete_id))

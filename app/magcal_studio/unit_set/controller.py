@@ -13,6 +13,8 @@ Simulated units (port ``simulated``) are emulated units, one per seed, each on i
 from __future__ import annotations
 
 import logging
+import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,7 +24,8 @@ from magcal.device import Acquisition, AcquisitionStats, Samples, sensor_for_pro
 from magcal.errors import InputError
 from magcal.unit_set import SetMember, safe_stem
 
-from ..unit import SIMULATED, SessionBuffer
+from ..unit import SIMULATED
+from .buffer import LiveBuffer
 
 log = logging.getLogger("magcal_studio")
 POLL_MS = 30
@@ -36,7 +39,7 @@ class LiveUnit:
     seed: int = 0                       # simulated units only
     options: dict = field(default_factory=dict)  # EmulatedUnit options (tests: unplug_after)
     acquisition: Acquisition | None = None
-    session: SessionBuffer = field(default_factory=SessionBuffer)
+    session: LiveBuffer = field(default_factory=LiveBuffer)
     recording_path: Path | None = None  # the latest recording, kept after it ends
     recording: bool = False
     state: str = "idle"                 # idle, connected, disconnected, error
@@ -74,6 +77,7 @@ class UnitSetController(QObject):
         self.time_scale = time_scale
         self.simulated_rate_hz = simulated_rate_hz
         self.units: list[LiveUnit] = []
+        self._stopping: list[threading.Thread] = []
         self._timer = QTimer(self, interval=POLL_MS, timeout=self.poll)
 
     def set_members(self, members: list[SetMember], options: dict[int, dict] | None = None
@@ -117,30 +121,41 @@ class UnitSetController(QObject):
             raise
         unit.acquisition, unit.state, unit.message = acq, "connected", f"reading {acq.port}"
 
-    def restart_simulated(self) -> None:
-        """The simulated athlete follows the instructions: every simulated unit's scripted
-        motion (which starts still) begins again now."""
-        for index, unit in enumerate(self.units):
-            if unit.simulated and unit.acquisition:
-                self._stop_unit(unit)
-                try:
-                    self._connect(unit)
-                except InputError as exc:
-                    unit.state, unit.message = "error", str(exc)
-                self.changed.emit(index)
+    def _restart_simulated(self, index: int, unit: LiveUnit) -> None:
+        """The simulated athlete follows the instructions: the unit's scripted motion (which
+        starts still) begins again now."""
+        self._stop_unit(unit)
+        try:
+            self._connect(unit)
+        except InputError as exc:
+            unit.state, unit.message = "error", str(exc)
+        self.changed.emit(index)
 
     def disconnect_all(self) -> None:
+        self.poll()  # the samples and events that arrived until now
         self.stop_recording()
         for unit in self.units:
             self._stop_unit(unit)
-        self.poll()
         self._timer.stop()
 
     def _stop_unit(self, unit: LiveUnit) -> None:
-        if unit.acquisition:
-            unit.acquisition.stop()
-            unit.acquisition = None
+        """Stop the unit's acquisition in the background: stopping an emulated unit waits
+        for its stream to drain (up to a second), which neither the GUI nor the other units
+        should wait for. :meth:`wait_stopped` joins them (at exit)."""
+        acq, unit.acquisition = unit.acquisition, None
+        if acq:
             unit.state = "idle"
+            stopper = threading.Thread(target=acq.stop, name=f"stop {acq.port}", daemon=True)
+            stopper.start()
+            self._stopping = [t for t in self._stopping if t.is_alive()] + [stopper]
+
+    def wait_stopped(self, timeout: float = 5.0) -> bool:
+        """Wait until every stopped acquisition has closed its port; True when all have."""
+        deadline = time.monotonic() + timeout
+        for thread in self._stopping:
+            thread.join(max(0.0, deadline - time.monotonic()))
+        self._stopping = [t for t in self._stopping if t.is_alive()]
+        return not self._stopping
 
     @property
     def gone(self) -> set[int]:
@@ -150,9 +165,12 @@ class UnitSetController(QObject):
     # -- recording ----------------------------------------------------------------------------
     def start_recording(self, folder: Path, athlete_id: str = "") -> None:
         """Every connected unit streams to ``folder/<unit_id>.csv`` from now on, with its
-        unit id, segment and the athlete in the file's metadata lines."""
+        unit id, segment and the athlete in the file's metadata lines; a simulated unit starts
+        its motion again, just before its recording starts."""
         folder.mkdir(parents=True, exist_ok=True)
-        for unit in self.units:
+        for index, unit in enumerate(self.units):
+            if unit.simulated and unit.acquisition:
+                self._restart_simulated(index, unit)
             if not unit.connected:
                 continue
             member = unit.member

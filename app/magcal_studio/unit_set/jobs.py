@@ -6,18 +6,32 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from magcal.calibration import METHOD_IDS
+from magcal.calibration import METHOD_IDS, Calibration
+from magcal.device import Samples
+from magcal.guidance import Guidance, assess
 from magcal.session import Session
 
 from .. import tasks
+from .buffer import recording_of
 
 
-def compute_unit(path: str | Path, progress, cancelled) -> tasks.SessionResult:
+def live_guidance(blocks: list[Samples], segment: str, calibration: Calibration | None,
+                  progress, cancelled) -> Guidance:
+    return assess(recording_of(blocks), segment, calibration)
+
+
+def live_method1(blocks: list[Samples], progress, cancelled) -> Calibration | None:
+    return tasks.live_method1(recording_of(blocks), progress, cancelled)
+
+
+def compute_unit(path: str | Path, overrides: dict, progress, cancelled) -> tasks.SessionResult:
     """Every method on one unit's recording, then posture when something calibrated. Unlike
     :func:`magcal_studio.tasks.compute_session`, a unit whose methods were all refused is a
-    result too (the summary shows each refusal); a file that cannot be read raises."""
+    result too (the summary shows each refusal); a file that cannot be read raises.
+    ``overrides`` (unit id, segment) are the operator's assignment, which wins over the
+    recording's metadata lines."""
     progress(2, f"loading {Path(path).name}")
-    session = Session.open(path)
+    session = Session.open(path, overrides)
     session.run(METHOD_IDS, progress=lambda p, text: progress(2 + int(0.8 * p), text),
                 cancelled=cancelled)
     result = tasks.SessionResult(session)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import QEvent, Qt, Signal
 from PySide6.QtGui import QFont
 from PySide6.QtWidgets import (
     QAbstractItemView,
@@ -201,6 +201,7 @@ class LivePage(QWidget):
                                  "disconnected")
         self.body_map.setMinimumSize(170, 260)
         self.cards: list[UnitCard] = []
+        self.max_columns = self.columns = 0
         self.grid = QGridLayout()
         self.grid.setSpacing(6)
         holder = QWidget()
@@ -211,6 +212,7 @@ class LivePage(QWidget):
         self.scroll = QScrollArea(widgetResizable=True)
         self.scroll.setWidget(holder)
         self.scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+        self.scroll.viewport().installEventFilter(self)
         status = QHBoxLayout()
         for widget in (self.back_button, self.summary):
             status.addWidget(widget)
@@ -230,14 +232,34 @@ class LivePage(QWidget):
         layout.addLayout(row, 1)
 
     def set_cards(self, titles: list[str], columns: int) -> None:
+        """One card per unit, at most ``columns`` a row (fewer when they would not fit)."""
         for card in self.cards:
             self.grid.removeWidget(card)
             card.deleteLater()
         self.cards = [UnitCard(title) for title in titles]
+        self.max_columns, self.columns = columns, 0
+        self._arrange()
+
+    def _arrange(self) -> None:
+        if not self.cards:
+            return
+        card_width = self.cards[0].minimumSizeHint().width() + self.grid.spacing()
+        room = self.scroll.viewport().width()
+        columns = max(1, min(self.max_columns, room // max(1, card_width)))
+        if columns == self.columns:
+            return
+        self.columns = columns
+        for card in self.cards:
+            self.grid.removeWidget(card)
         for index, card in enumerate(self.cards):
             self.grid.addWidget(card, index // columns, index % columns)
-        for column in range(columns):
-            self.grid.setColumnStretch(column, 1)
+        for column in range(self.max_columns):
+            self.grid.setColumnStretch(column, 1 if column < columns else 0)
+
+    def eventFilter(self, watched, event) -> bool:
+        if watched is self.scroll.viewport() and event.type() == QEvent.Type.Resize:
+            self._arrange()  # the room the cards have changed
+        return False
 
 
 class ComputePage(QWidget):
@@ -251,7 +273,9 @@ class ComputePage(QWidget):
         self.texts: list[QLabel] = []
         self.cancel_button = QPushButton("Cancel")
         holder = QWidget()
-        QVBoxLayout(holder).addLayout(self.grid)
+        holder_layout = QVBoxLayout(holder)
+        holder_layout.addLayout(self.grid)
+        holder_layout.addStretch(1)
         scroll = QScrollArea(widgetResizable=True)
         scroll.setWidget(holder)
         layout = QVBoxLayout(self)

@@ -56,7 +56,8 @@ from .controller import UnitSetController
 from .pages import ComputePage, DrillDown, LivePage, ResultsStack, SetupPage, SummaryPage
 
 log = logging.getLogger("magcal_studio")
-DISPLAY_MS = 40
+DISPLAY_MS = 30
+STATS_EVERY = 8  # display ticks between two updates of the rate and loss badges
 GUIDANCE_MS = 500
 LIVE_FIT_MS = 2000
 STEPS = ("Units and segments", "Connect and move", "Compute all", "Results")
@@ -92,6 +93,7 @@ class UnitSetWindow(QMainWindow):
         self.athlete_id = ""
         self._build()
         self.setup.set_members(members or default_members(units))
+        self._ticks = 0
         self._display_timer = QTimer(self, interval=DISPLAY_MS, timeout=self.refresh_cards)
         self._guidance_timer = QTimer(self, interval=GUIDANCE_MS, timeout=self._request_guidance)
         self._fit_timer = QTimer(self, interval=LIVE_FIT_MS, timeout=self._request_fits)
@@ -195,7 +197,6 @@ class UnitSetWindow(QMainWindow):
     # -- step 2: the motion -------------------------------------------------------------------
     def start_motion(self) -> None:
         """Record every connected unit from now on (simulated units start their motion)."""
-        self.controller.restart_simulated()
         stamp = time.strftime("%Y%m%dT%H%M%S")
         root = self.recordings_root or library.recordings_dir()
         self.recording_folder = root / f"set_{stamp}_{self.athlete_id or 'athlete'}"
@@ -222,7 +223,7 @@ class UnitSetWindow(QMainWindow):
                 continue
             if not unit.recording and self.guidance.get(index) is not None:
                 continue  # gone: its last guidance stays
-            self._live(key, tasks.live_guidance, unit.session.recording(), unit.member.segment,
+            self._live(key, jobs.live_guidance, unit.session.snapshot(), unit.member.segment,
                        self.fits.get(index),
                        on_finished=lambda g, i=index: self._guided(i, g))
 
@@ -232,7 +233,7 @@ class UnitSetWindow(QMainWindow):
             if key in self._live_jobs or not unit.recording or not (advice and
                                                                     advice.can_calibrate):
                 continue
-            self._live(key, tasks.live_method1, unit.session.recording(),
+            self._live(key, jobs.live_method1, unit.session.snapshot(),
                        on_finished=lambda c, i=index: c is not None and self.fits.update({i: c}))
 
     def _live(self, key, fn, *args, on_finished) -> None:
@@ -245,9 +246,11 @@ class UnitSetWindow(QMainWindow):
         if not self._guidance_timer.isActive():
             return  # arrived after the motion ended
         self.guidance[index] = guidance
-        self._refresh_guidance_view()
+        self._refresh_guidance_view(only=index)
 
-    def _refresh_guidance_view(self) -> None:
+    def _refresh_guidance_view(self, only: int | None = None) -> None:
+        """The instruction, the summary, the body map, and the cards (only one: its
+        guidance arrived; the others' state has not changed)."""
         members = [u.member for u in self.units]
         gone = self.controller.gone
         recording = self.controller.recording_active
@@ -266,7 +269,7 @@ class UnitSetWindow(QMainWindow):
                      "warn" if recording else "idle")
             marks[(unit.member.segment, unit.member.side)] = (unit.member.unit_id, state)
             card = self.live.cards[index] if index < len(self.live.cards) else None
-            if card:
+            if card and only in (None, index):
                 card.show_guidance(self.guidance.get(index), index in self.fits)
                 card.show_state(*self._card_state(index, unit, gone, waiting, recording))
         current = members[waiting[0]] if recording and waiting else None
@@ -288,11 +291,15 @@ class UnitSetWindow(QMainWindow):
         return "keep moving", "warn"
 
     def refresh_cards(self) -> None:
-        """The display timer: rates, losses and traces (never per sample)."""
+        """The display timer: the traces every tick, rates and losses every
+        ``STATS_EVERY`` ticks (their numbers change slowly); never per sample."""
+        self._ticks += 1
         for unit, card in zip(self.units, self.live.cards, strict=True):
-            stats = unit.stats()
-            card.show_stream(stats.rate_hz, unit.losses, unit.session.samples / max(
-                1.0, unit.acquisition.rate_hz if unit.acquisition else 1.0), unit.connected)
+            if self._ticks % STATS_EVERY == 1:
+                stats = unit.stats()
+                card.show_stream(stats.rate_hz, unit.losses, unit.session.samples / max(
+                    1.0, unit.acquisition.rate_hz if unit.acquisition else 1.0),
+                    unit.connected)
             latest = unit.latest(TRACE_SECONDS / self.controller.time_scale
                                  if unit.simulated else TRACE_SECONDS)
             if latest is not None and len(latest):
@@ -323,8 +330,11 @@ class UnitSetWindow(QMainWindow):
                 self._computed_failed(index, "nothing was recorded from this unit: check its "
                                       "cable and power, then record the set again")
                 continue
+            member = members[index]
+            overrides = {"unit_id": member.unit_id, "segment": member.segment_label,
+                         **({"athlete_id": self.athlete_id} if self.athlete_id else {})}
             self.compute_jobs[index] = self.jobs.start(
-                jobs.compute_unit, path,
+                jobs.compute_unit, path, overrides,
                 on={"progress": lambda p, text, i=index: self._compute_progress(i, p, text),
                     "finished": lambda r, i=index: self._computed(i, r),
                     "failed": lambda m, i=index: self._computed_failed(i, m),
@@ -435,5 +445,6 @@ class UnitSetWindow(QMainWindow):
         self._display_timer.stop()
         self.unit_results.leaving()
         self.jobs.wait()
+        self.controller.wait_stopped()
         self.closed.emit()
         super().closeEvent(event)

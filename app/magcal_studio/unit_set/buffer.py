@@ -1,0 +1,48 @@
+"""The samples a unit recorded so far, kept for live analysis (Qt-free)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from magcal.device import Samples
+from magcal.recording import Recording
+
+COMPACT_BLOCKS = 256  # join the blocks of a live buffer beyond this many (cheap, bounded)
+
+
+class LiveBuffer:
+    """Every sample since :meth:`start`, as blocks. :meth:`snapshot` is cheap (a list of the
+    blocks, which are never modified), so that joining them into a recording happens in the
+    worker that analyses it (:func:`recording_of`), not on the
+    GUI thread."""
+
+    def __init__(self):
+        self.start()
+
+    def start(self) -> None:
+        self._blocks: list[Samples] = []
+        self.samples = 0
+
+    def append(self, block: Samples) -> None:
+        if not len(block):
+            return
+        self._blocks.append(block)
+        self.samples += len(block)
+        if len(self._blocks) > COMPACT_BLOCKS:  # every few seconds, well under a millisecond
+            self._blocks = [joined(self._blocks)]
+
+    def snapshot(self) -> list[Samples]:
+        return list(self._blocks)
+
+
+def joined(blocks: list[Samples]) -> Samples:
+    return Samples(*(np.concatenate([getattr(b, name) for b in blocks])
+                     for name in ("time", "gyr", "acc", "mag", "arrival")))
+
+
+def recording_of(blocks: list[Samples]) -> Recording:
+    """The blocks of a live buffer as one recording (in the worker, not the GUI thread)."""
+    if not blocks:
+        empty = np.zeros((0, 3))
+        return Recording(np.zeros(0), empty, empty, empty)
+    return joined(blocks).to_recording()

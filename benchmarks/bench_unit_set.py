@@ -1,0 +1,197 @@
+"""Several units in one session: the set window live, and calibrating a set.
+
+1. Live: the set window with 8 emulated units x 200 Hz (each on its own pty + pyserial, one
+   reader thread each), all recording, live guidance and method 1 on the worker pool, for
+   60 s (``--quick``: 10 s). Per unit: frames the unit sent, received, lost (sequence gaps, CRC
+   errors, samples not in the recording file). For the GUI: frames painted per second (the
+   cards' live traces, which redraw on the 40 ms display timer), and how late a chained 10 ms
+   timer fires (median, p99, max).
+2. Set calibration: 17 recordings (simulated units, one seed each, 60 s at 100 Hz) through
+   :func:`magcal.session.calibrate_set` with 2 workers against one recording alone, and the
+   command line ``magcal calibrate REC... -o DIR --jobs 2`` (wall time, fresh processes).
+
+Run: ``python benchmarks/bench_unit_set.py [--quick] [--units 8] [--seconds 60]
+[--skip-live] [--skip-set]`` (offscreen unless a display is set).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+if not os.environ.get("DISPLAY"):
+    os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+
+RATE_HZ = 200.0
+PROBE_MS = 10
+SET_SIZE = 17
+SET_METHOD = "2"
+
+
+# -- 1. live -------------------------------------------------------------------------------------
+def run_for(seconds: float) -> None:
+    from PySide6.QtCore import QEventLoop, QTimer
+    loop = QEventLoop()
+    QTimer.singleShot(int(seconds * 1000), loop.quit)
+    loop.exec()
+
+
+def wait_until(condition, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            raise RuntimeError("benchmark setup timed out")
+        run_for(0.05)
+
+
+def lateness_probe(seconds: float) -> np.ndarray:
+    """How late chained ``PROBE_MS`` single-shot timers fire while the loop runs ``seconds``."""
+    from PySide6.QtCore import QTimer
+    late, state = [], {"armed": 0.0}
+
+    def fire():
+        late.append((time.perf_counter() - state["armed"]) * 1000 - PROBE_MS)
+        arm()
+
+    def arm():
+        state["armed"] = time.perf_counter()
+        QTimer.singleShot(PROBE_MS, fire)
+
+    arm()
+    run_for(seconds)
+    return np.array(late)
+
+
+def bench_live(units: int, seconds: float) -> None:
+    from PySide6.QtCore import QSettings
+    from PySide6.QtWidgets import QApplication
+
+    from magcal.recording import load_recording
+    app = QApplication.instance() or QApplication([])
+    scratch = Path(tempfile.mkdtemp(prefix="bench-unit-set-"))
+    os.environ.setdefault("MAGCAL_DATA_DIR", str(scratch / "data"))
+    QSettings.setDefaultFormat(QSettings.Format.IniFormat)
+    QSettings.setPath(QSettings.Format.IniFormat, QSettings.Scope.UserScope, str(scratch))
+    from magcal_studio.unit_set.window import UnitSetWindow
+    from magcal_studio.widgets.theme import apply_plot_theme
+    apply_plot_theme()
+    window = UnitSetWindow(units, simulated_rate_hz=RATE_HZ, recordings_root=scratch / "rec")
+    window.resize(1280, 800)
+    window.show()
+    window.setup.athlete.setText("BENCH")
+    window.setup.connect_button.click()
+    wait_until(lambda: all(u.stats().samples > RATE_HZ for u in window.units))
+    window.live.start_button.click()
+    wait_until(lambda: all(u.recording and u.session.samples for u in window.units))
+    frames0 = [card.trace.frames for card in window.live.cards]
+    start = time.perf_counter()
+    late = lateness_probe(seconds)
+    elapsed = time.perf_counter() - start
+    painted = [(card.trace.frames - f0) / elapsed
+               for card, f0 in zip(window.live.cards, frames0, strict=True)]
+    emulators = [u.acquisition.emulator for u in window.units]
+    window.controller.stop_recording()
+    rows = []
+    for unit, emu in zip(window.units, emulators, strict=True):
+        stats = unit.stats()
+        recorded = len(load_recording(unit.recording_path))
+        rows.append((unit.member.unit_id, emu.stats.sent, stats.samples, unit.session.samples,
+                     recorded, stats.dropped, stats.crc_errors + stats.malformed,
+                     stats.overruns, emu.stats.lost_bytes))
+    window.close()
+    print(f"\nset window live: {units} emulated units x {RATE_HZ:.0f} Hz for {seconds:.0f} s, "
+          f"platform {app.platformName()}, {os.cpu_count()} cores, transport "
+          f"{emulators[0].transport}")
+    print("sent/received: since the unit's (re)start; recorded: drained while recording; "
+          "in file: rows of its recording")
+    print(f"{'unit':10s} {'sent':>7s} {'received':>8s} {'recorded':>8s} {'in file':>7s} "
+          f"{'seq gaps':>8s} {'bad':>4s} {'overrun':>7s} {'unsent B':>8s}")
+    for row in rows:
+        print(f"{row[0]:10s} {row[1]:7d} {row[2]:8d} {row[3]:8d} {row[4]:7d} {row[5]:8d} "
+              f"{row[6]:4d} {row[7]:7d} {row[8]:8d}")
+    lost = [r[5] + r[6] + r[7] + (r[3] - r[4]) for r in rows]
+    print(f"frames lost per unit (seq gaps + bad + overruns + recorded but not in the file): "
+          f"{' '.join(map(str, lost))}")
+    print(f"GUI frames painted per second (per card trace): min {min(painted):.1f}, median "
+          f"{np.median(painted):.1f} (target >= 20)")
+    print(f"event-loop lateness of a {PROBE_MS} ms timer: median {np.median(late):.2f} ms, "
+          f"p99 {np.percentile(late, 99):.2f} ms, max {late.max():.2f} ms ({len(late)} probes)")
+
+
+# -- 2. calibrating a set ---------------------------------------------------------------------
+def make_recordings(folder: Path, count: int) -> list[Path]:
+    from magcal.device.emulator import unit_config
+    from magcal.simulate import Simulator
+    paths = []
+    for seed in range(1, count + 1):
+        config = unit_config(seed).with_overrides(rate_hz=100.0, duration_s=60.0)
+        recording = Simulator(config, seed).recording()
+        paths.append(recording.save(folder / f"SIM-{seed:04d}.csv"))
+    return paths
+
+
+def bench_set(count: int, workers: int) -> None:
+    from magcal.session import UnitJob, calibrate_set
+    scratch = Path(tempfile.mkdtemp(prefix="bench-set-"))
+    paths = make_recordings(scratch, count)
+
+    def jobs(paths, out):
+        out.mkdir(exist_ok=True)
+        return [UnitJob(p, out / f"{p.stem}.json", SET_METHOD) for p in paths]
+
+    calibrate_set(jobs(paths[:1], scratch / "warm"), scratch / "warm" / "set.json")  # numba
+    rows = []
+    for label, subset, n_workers in (("1 recording", paths[:1], 1),
+                                     (f"{count} recordings, 1 worker", paths, 1),
+                                     (f"{count} recordings, {workers} workers", paths, workers)):
+        out = scratch / label.replace(" ", "_").replace(",", "")
+        started = time.perf_counter()
+        doc = calibrate_set(jobs(subset, out), out / "set.json", workers=n_workers)
+        wall = time.perf_counter() - started
+        done = sum(1 for e in doc["profiles"] if e["profile"])
+        rows.append((f"calibrate_set, {label}", wall, done, len(subset)))
+    for label, subset in (("1 recording", paths[:1]), (f"{count} recordings", paths)):
+        out = scratch / ("cli_" + str(len(subset)))
+        command = [sys.executable, "-m", "magcal", "calibrate", *map(str, subset), "--method",
+                   SET_METHOD, "-o", str(out if len(subset) > 1 else out.with_suffix(".json"))]
+        if len(subset) > 1:
+            command += ["--jobs", str(workers)]
+        started = time.perf_counter()
+        finished = subprocess.run(command, capture_output=True, text=True)
+        wall = time.perf_counter() - started
+        rows.append((f"magcal calibrate, {label}" + (f" --jobs {workers}" if len(subset) > 1
+                                                     else ""), wall,
+                     finished.returncode, len(subset)))
+    print(f"\ncalibrating a set: method {SET_METHOD}, simulated units (one seed each), 60 s at "
+          f"100 Hz, {os.cpu_count()} cores")
+    print(f"{'run':50s} {'wall s':>7s} {'per unit s':>10s} {'result':>8s}")
+    for name, wall, result, n in rows:
+        outcome = f"{result}/{n}" if name.startswith("calibrate_set") else f"exit {result}"
+        print(f"{name:50s} {wall:7.2f} {wall / n:10.2f} {outcome:>8s}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="10 s live instead of 60 s")
+    parser.add_argument("--seconds", type=float, help="live duration (default 60, quick 10)")
+    parser.add_argument("--units", type=int, default=8)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--skip-live", action="store_true")
+    parser.add_argument("--skip-set", action="store_true")
+    args = parser.parse_args()
+    seconds = args.seconds or (10.0 if args.quick else 60.0)
+    if not args.skip_live:
+        bench_live(args.units, seconds)
+    if not args.skip_set:
+        bench_set(SET_SIZE, args.workers)
+
+
+if __name__ == "__main__":
+    main()
