@@ -1,17 +1,18 @@
 """Several units in one session: the set window live, and calibrating a set.
 
-1. Live: the set window with 8 emulated units x 200 Hz (each on its own pty + pyserial, one
-   reader thread each), all recording, live guidance and method 1 on the worker pool, for
-   60 s (``--quick``: 10 s). Per unit: frames the unit sent, received, lost (sequence gaps, CRC
-   errors, samples not in the recording file). For the GUI: frames painted per second (the
-   cards' live traces, which redraw on the 40 ms display timer), and how late a chained 10 ms
-   timer fires (median, p99, max).
+1. Live: the set window with 8 emulated units x 200 Hz (``magcal emulate --units 8`` in
+   another process, as hardware would be, or ``--in-process``; each unit on its own pty read by
+   pyserial, one reader thread each), all recording, live guidance and method 1 on the worker
+   pool, for 60 s (``--quick``: 10 s). Per unit: frames the unit sent, received, lost
+   (sequence gaps, CRC errors, buffer overruns, gaps in the recording file's device clock).
+   For the GUI: frames painted per second (the cards' live traces, which redraw on the 30 ms
+   display timer), and how late a chained 10 ms timer fires (median, p99, max).
 2. Set calibration: 17 recordings (simulated units, one seed each, 60 s at 100 Hz) through
    :func:`magcal.session.calibrate_set` with 2 workers against one recording alone, and the
    command line ``magcal calibrate REC... -o DIR --jobs 2`` (wall time, fresh processes).
 
 Run: ``python benchmarks/bench_unit_set.py [--quick] [--units 8] [--seconds 60]
-[--skip-live] [--skip-set]`` (offscreen unless a display is set).
+[--in-process] [--skip-live] [--skip-set] [--method 2]`` (offscreen unless a display is set).
 """
 
 from __future__ import annotations
@@ -69,11 +70,43 @@ def lateness_probe(seconds: float) -> np.ndarray:
     return np.array(late)
 
 
-def bench_live(units: int, seconds: float) -> None:
+def emulators_in_a_process(units: int) -> tuple[subprocess.Popen, list[str]]:
+    """``magcal emulate --units N`` in its own process (as hardware would be: the app's
+    process only reads); its ports, in unit order (SIM-0001...)."""
+    process = subprocess.Popen([sys.executable, "-m", "magcal", "emulate", "--units",
+                                str(units), "--seed", "1", "--rate", str(RATE_HZ),
+                                "--protocol", "binary-v1"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ports = [process.stdout.readline().strip() for _ in range(units)]
+    if not all(ports):
+        raise RuntimeError("magcal emulate did not start: " + process.stderr.read())
+    return process, ports
+
+
+def sent_frames(process: subprocess.Popen) -> dict[str, int]:
+    """Frames each unit sent, from ``magcal emulate``'s summary when it is stopped."""
+    import re
+    import signal
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=30)
+    return {m.group(1): int(m.group(2))
+            for m in re.finditer(r"magcal emulate: (\S+): sent (\d+) frames", err)}
+
+
+def file_gaps(path: Path) -> int:
+    """Intervals of the recording longer than 1.5 sample periods (device clock): frames that
+    are missing from the file."""
+    from magcal.recording import load_recording
+    time_s = load_recording(path).time
+    return int(np.sum(np.diff(time_s) > 1.5 / RATE_HZ))
+
+
+def bench_live(units: int, seconds: float, in_process: bool) -> None:
     from PySide6.QtCore import QSettings
     from PySide6.QtWidgets import QApplication
 
     from magcal.recording import load_recording
+    from magcal.unit_set import default_members
     app = QApplication.instance() or QApplication([])
     scratch = Path(tempfile.mkdtemp(prefix="bench-unit-set-"))
     os.environ.setdefault("MAGCAL_DATA_DIR", str(scratch / "data"))
@@ -82,7 +115,14 @@ def bench_live(units: int, seconds: float) -> None:
     from magcal_studio.unit_set.window import UnitSetWindow
     from magcal_studio.widgets.theme import apply_plot_theme
     apply_plot_theme()
-    window = UnitSetWindow(units, simulated_rate_hz=RATE_HZ, recordings_root=scratch / "rec")
+    members = default_members(units)
+    process = None
+    if not in_process:
+        process, ports = emulators_in_a_process(units)
+        for member, port in zip(members, ports, strict=True):
+            member.port = port
+    window = UnitSetWindow(members=members, simulated_rate_hz=RATE_HZ,
+                           recordings_root=scratch / "rec")
     window.resize(1280, 800)
     window.show()
     window.setup.athlete.setText("BENCH")
@@ -96,28 +136,31 @@ def bench_live(units: int, seconds: float) -> None:
     elapsed = time.perf_counter() - start
     painted = [(card.trace.frames - f0) / elapsed
                for card, f0 in zip(window.live.cards, frames0, strict=True)]
-    emulators = [u.acquisition.emulator for u in window.units]
+    emulators = {u.member.unit_id: u.acquisition.emulator for u in window.units}
     window.controller.stop_recording()
-    rows = []
-    for unit, emu in zip(window.units, emulators, strict=True):
-        stats = unit.stats()
-        recorded = len(load_recording(unit.recording_path))
-        rows.append((unit.member.unit_id, emu.stats.sent, stats.samples, unit.session.samples,
-                     recorded, stats.dropped, stats.crc_errors + stats.malformed,
-                     stats.overruns, emu.stats.lost_bytes))
+    stats = {u.member.unit_id: u.stats() for u in window.units}
     window.close()
-    print(f"\nset window live: {units} emulated units x {RATE_HZ:.0f} Hz for {seconds:.0f} s, "
-          f"platform {app.platformName()}, {os.cpu_count()} cores, transport "
-          f"{emulators[0].transport}")
-    print("sent/received: since the unit's (re)start; recorded: drained while recording; "
-          "in file: rows of its recording")
-    print(f"{'unit':10s} {'sent':>7s} {'received':>8s} {'recorded':>8s} {'in file':>7s} "
-          f"{'seq gaps':>8s} {'bad':>4s} {'overrun':>7s} {'unsent B':>8s}")
+    sent = ({k: e.stats.sent for k, e in emulators.items()} if in_process
+            else sent_frames(process))
+    rows = []
+    for unit in window.units:
+        s, unit_id = stats[unit.member.unit_id], unit.member.unit_id
+        rows.append((unit_id, sent.get(unit_id, -1), s.samples,
+                     len(load_recording(unit.recording_path)), s.dropped,
+                     s.crc_errors + s.malformed, s.overruns, file_gaps(unit.recording_path)))
+    where = "in the app's process" if in_process else "in another process (magcal emulate)"
+    print(f"\nset window live: {units} emulated units x {RATE_HZ:.0f} Hz ({where}, pty) for "
+          f"{seconds:.0f} s, platform {app.platformName()}, {os.cpu_count()} cores, load "
+          f"average {os.getloadavg()[0]:.1f}")
+    print("sent: over the emulator's life (before connecting and after closing too); "
+          "received: since connecting; seq gaps: frames sent while connected that never came")
+    print(f"{'unit':10s} {'sent':>7s} {'received':>8s} {'in file':>7s} {'seq gaps':>8s} "
+          f"{'bad':>4s} {'overrun':>7s} {'file gaps':>9s}")
     for row in rows:
-        print(f"{row[0]:10s} {row[1]:7d} {row[2]:8d} {row[3]:8d} {row[4]:7d} {row[5]:8d} "
-              f"{row[6]:4d} {row[7]:7d} {row[8]:8d}")
-    lost = [r[5] + r[6] + r[7] + (r[3] - r[4]) for r in rows]
-    print(f"frames lost per unit (seq gaps + bad + overruns + recorded but not in the file): "
+        print(f"{row[0]:10s} {row[1]:7d} {row[2]:8d} {row[3]:7d} {row[4]:8d} {row[5]:4d} "
+              f"{row[6]:7d} {row[7]:9d}")
+    lost = [r[4] + r[5] + r[6] + r[7] for r in rows]
+    print(f"frames lost per unit (seq gaps + bad + overruns + gaps in the file): "
           f"{' '.join(map(str, lost))}")
     print(f"GUI frames painted per second (per card trace): min {min(painted):.1f}, median "
           f"{np.median(painted):.1f} (target >= 20)")
@@ -137,14 +180,14 @@ def make_recordings(folder: Path, count: int) -> list[Path]:
     return paths
 
 
-def bench_set(count: int, workers: int) -> None:
+def bench_set(count: int, workers: int, method: str = SET_METHOD) -> None:
     from magcal.session import UnitJob, calibrate_set
     scratch = Path(tempfile.mkdtemp(prefix="bench-set-"))
     paths = make_recordings(scratch, count)
 
     def jobs(paths, out):
         out.mkdir(exist_ok=True)
-        return [UnitJob(p, out / f"{p.stem}.json", SET_METHOD) for p in paths]
+        return [UnitJob(p, out / f"{p.stem}.json", method) for p in paths]
 
     calibrate_set(jobs(paths[:1], scratch / "warm"), scratch / "warm" / "set.json")  # numba
     rows = []
@@ -160,7 +203,7 @@ def bench_set(count: int, workers: int) -> None:
     for label, subset in (("1 recording", paths[:1]), (f"{count} recordings", paths)):
         out = scratch / ("cli_" + str(len(subset)))
         command = [sys.executable, "-m", "magcal", "calibrate", *map(str, subset), "--method",
-                   SET_METHOD, "-o", str(out if len(subset) > 1 else out.with_suffix(".json"))]
+                   method, "-o", str(out if len(subset) > 1 else out.with_suffix(".json"))]
         if len(subset) > 1:
             command += ["--jobs", str(workers)]
         started = time.perf_counter()
@@ -169,7 +212,7 @@ def bench_set(count: int, workers: int) -> None:
         rows.append((f"magcal calibrate, {label}" + (f" --jobs {workers}" if len(subset) > 1
                                                      else ""), wall,
                      finished.returncode, len(subset)))
-    print(f"\ncalibrating a set: method {SET_METHOD}, simulated units (one seed each), 60 s at "
+    print(f"\ncalibrating a set: method {method}, simulated units (one seed each), 60 s at "
           f"100 Hz, {os.cpu_count()} cores")
     print(f"{'run':50s} {'wall s':>7s} {'per unit s':>10s} {'result':>8s}")
     for name, wall, result, n in rows:
@@ -185,12 +228,16 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--skip-live", action="store_true")
     parser.add_argument("--skip-set", action="store_true")
+    parser.add_argument("--in-process", action="store_true",
+                        help="run the emulated units in the app's process (they then share its "
+                        "interpreter; default: magcal emulate in another process)")
+    parser.add_argument("--method", default=SET_METHOD, help="method of the set calibration")
     args = parser.parse_args()
     seconds = args.seconds or (10.0 if args.quick else 60.0)
     if not args.skip_live:
-        bench_live(args.units, seconds)
+        bench_live(args.units, seconds, args.in_process)
     if not args.skip_set:
-        bench_set(SET_SIZE, args.workers)
+        bench_set(SET_SIZE, args.workers, args.method)
 
 
 if __name__ == "__main__":

@@ -201,3 +201,46 @@ def test_refused_unit_among_good_ones(make_set_window, qtbot, tmp_path, monkeypa
     assert doc["profiles"][2]["refused"] == cause
     assert sorted(p.name for p in (tmp_path / "set").iterdir()) == [
         "SIM-0001.json", "SIM-0002.json", "set.json"]
+
+
+def test_body_map_click_assigns_the_selected_unit_and_a_slip_is_caught(make_set_window, qtbot):
+    from PySide6.QtCore import Qt
+    window = make_set_window(2)
+    setup = window.setup
+    setup.table.selectRow(1)
+    body_map = setup.body_map
+    _, _, a, b = next(s for s in body_map._segments() if s[:2] == ("shank", "right"))
+    qtbot.mouseClick(body_map, Qt.MouseButton.LeftButton, pos=((a + b) / 2).toPoint())
+    assert setup.members()[1].segment_label == "right shank"
+    _, _, a, b = next(s for s in body_map._segments() if s[:2] == ("pelvis", ""))
+    qtbot.mouseClick(body_map, Qt.MouseButton.LeftButton, pos=((a + b) / 2).toPoint())
+    assert [m.segment_label for m in setup.members()] == ["pelvis", "pelvis"]
+    setup.connect_button.click()
+    assert window.stack.currentWidget() is setup, "two units on one segment: not connected"
+    assert "pelvis: more than one unit" in window.messages.text
+    assert not any(u.connected for u in window.units)
+
+
+def test_units_without_ptys_stream_over_loopback_sockets(make_set_window, qtbot, monkeypatch):
+    monkeypatch.setenv(emulator.TRANSPORT_ENV, "socket")
+    window = make_set_window(2)
+    connect(window, qtbot)
+    assert all(u.acquisition.port.startswith("socket://127.0.0.1:") for u in window.units)
+    qtbot.waitUntil(lambda: [u.acquisition.device_info.get("unit_id") for u in window.units]
+                    == ["SIM-0001", "SIM-0002"], timeout=CONNECT_TIMEOUT_MS)
+    assert all(u.losses == 0 for u in window.units)
+
+
+def test_the_main_window_opens_the_set_window(make_window, qtbot):
+    from magcal_studio.__main__ import parse_args
+    from magcal_studio.unit_set.window import UnitSetWindow
+    assert parse_args(["--units", "3", "--simulated"]).units == 3
+    main = make_window(autoconnect=False)
+    action = next(a for a in main.menuBar().actions()[0].menu().actions()
+                  if a.text().replace("&", "") == "Calibrate a set of units...")
+    action.trigger()
+    set_window = main.unit_set
+    qtbot.addWidget(set_window)
+    assert isinstance(set_window, UnitSetWindow) and set_window.isVisible()
+    assert len(set_window.setup.members()) == 3
+    set_window.close()

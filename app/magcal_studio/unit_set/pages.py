@@ -34,6 +34,7 @@ from .body_map import BodyMap
 from .cards import UnitCard
 
 SIDES = ("left", "right")
+NO_SIDE = "-"
 COLUMNS = ("unit id", "segment", "side", "port")
 SUMMARY_COLUMNS = ("unit", "segment", "verdict", "residual (% of field)", "recommended method",
                    "remark")
@@ -123,16 +124,15 @@ class SetupPage(QWidget):
         segment.addItems(SEGMENTS)
         segment.setCurrentText(member.segment)
         side = QComboBox()
-        side.addItems(SIDES)
-        side.setCurrentText(member.side or "left")
-        side.setEnabled(member.segment in SIDED_SEGMENTS)
+        side.addItems((*SIDES, NO_SIDE))
+        _show_side(side, member.segment, member.side)
         port = QComboBox(editable=True)
         port.addItem("simulated", SIMULATED)
         for found in list_ports.comports():
             port.addItem(found.device, found.device)
         port.setCurrentText("simulated" if member.port in ("", SIMULATED) else member.port)
         segment.currentTextChanged.connect(
-            lambda text, s=side: (s.setEnabled(text in SIDED_SEGMENTS), self.refresh_map()))
+            lambda text, s=side: (_show_side(s, text, s.currentText()), self.refresh_map()))
         side.currentTextChanged.connect(self.refresh_map)
         for column, widget in ((1, segment), (2, side), (3, port)):
             self.table.setCellWidget(row, column, widget)
@@ -154,7 +154,8 @@ class SetupPage(QWidget):
                 continue
             port_text = port.currentText().strip()
             members.append(SetMember(item.text().strip() or f"unit-{row + 1}",
-                                     segment.currentText(), side.currentText(),
+                                     segment.currentText(),
+                                     "" if side.currentText() == NO_SIDE else side.currentText(),
                                      SIMULATED if port_text in ("simulated", "") else port_text))
         return members
 
@@ -178,6 +179,13 @@ class SetupPage(QWidget):
         row = self.table.currentRow()
         current = (members[row].segment, members[row].side) if 0 <= row < len(members) else None
         self.body_map.set_marks(marks, current)
+
+
+def _show_side(combo: QComboBox, segment: str, side: str) -> None:
+    """Limbs: left or right; axial segments have no side (shown as '-', not chosen)."""
+    sided = segment in SIDED_SEGMENTS
+    combo.setEnabled(sided)
+    combo.setCurrentText((side if side in SIDES else "left") if sided else NO_SIDE)
 
 
 class LivePage(QWidget):
