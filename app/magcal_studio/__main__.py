@@ -145,7 +145,7 @@ def run_screenshots(args, app, make_window) -> int:
                                                                            theme)
         codes = []
 
-        def done(code, window=window):
+        def done(code, window=window, codes=codes):
             codes.append(code)
             window.close()
             app.quit()

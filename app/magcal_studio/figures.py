@@ -91,7 +91,7 @@ def build(source: str, time: np.ndarray, euler: dict[str, np.ndarray]) -> Postur
     time = np.asarray(time, dtype=float)
     time = time - time[0] if len(time) else time
     reference = euler.get(REFERENCE)
-    has_reference = reference is not None and np.isfinite(reference).any()
+    has_reference = bool(reference is not None and np.isfinite(reference).any())
     wrapped = {}
     for name, angles in euler.items():
         # Estimates share the reference's world frame (heading offset removed): one window

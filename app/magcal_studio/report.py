@@ -19,7 +19,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtCore import QMarginsF, QSizeF, Qt, QUrl
+from PySide6.QtCore import QMarginsF, Qt, QUrl
 from PySide6.QtGui import QImage, QPageLayout, QPageSize, QPdfWriter, QTextDocument
 
 import magcal
@@ -28,6 +28,7 @@ from magcal.profile import sha256_of
 from . import figures as figs
 from . import tasks
 
+PDF_DPI = 300
 FIGURE_SIZE = (1100, 1000)
 SNAPSHOT_SIZE = (700, 560)
 TABLE1 = [("sensitivity", i, f"G{a}", "") for i, a in enumerate("xyz")] + \
@@ -44,13 +45,15 @@ class ReportInputs:
 
 
 # -- pieces of text -------------------------------------------------------------------------
-def _table(header: list[str], rows: list[list[str]], first_left: bool = True) -> str:
-    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+def _table(header: list[str] | None, rows: list[list[str]], first_left: bool = True) -> str:
+    """An HTML table (no header row when ``header`` is None)."""
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header or [])
     body = "".join(
         "<tr>" + "".join(f"<td align='{'left' if (c == 0 and first_left) else 'right'}'>"
                          f"{html.escape(str(v))}</td>" for c, v in enumerate(row)) + "</tr>"
         for row in rows)
-    return (f"<table border='1' cellspacing='0' cellpadding='3' width='100%'><tr>{head}</tr>"
+    head = f"<tr>{head}</tr>" if header else ""
+    return (f"<table border='1' cellspacing='0' cellpadding='3' width='100%'>{head}"
             f"{body}</table>")
 
 
@@ -100,7 +103,7 @@ def motion_html(result: tasks.SessionResult) -> str:
     for check in quality.get("checks", []):
         if "field directions" in check.get("name", ""):
             rows.append([check["name"], check.get("message", "")])
-    return _table(["", ""], rows)
+    return _table(None, rows)
 
 
 def validation_html(report) -> str:
@@ -128,8 +131,11 @@ def validation_html(report) -> str:
 def profiles_html(paths: list[Path]) -> str:
     if not paths:
         return "<p>No profile saved in this session yet.</p>"
-    return _table(["profile file", "sha256"],
-                  [[str(p), sha256_of(p) if Path(p).exists() else "(missing)"] for p in paths])
+    folders = sorted({str(Path(p).parent) for p in paths})
+    where = f"<p>In {html.escape(', '.join(folders))}:</p>"
+    return where + _table(["profile file", "sha256"],
+                          [[Path(p).name, sha256_of(p) if Path(p).exists() else "(missing)"]
+                           for p in paths])
 
 
 def details_html(inputs: ReportInputs) -> str:
@@ -140,7 +146,7 @@ def details_html(inputs: ReportInputs) -> str:
     rows = [[k.replace("_", " "), str(v)] for k, v in details.items()]
     rows.append(["software", f"magcal {magcal.__version__}"])
     rows.append(["report written", datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")])
-    return _table(["", ""], rows)
+    return _table(None, rows)
 
 
 # -- pictures -------------------------------------------------------------------------------
@@ -169,7 +175,7 @@ def figure_image(data: figs.PostureFigures) -> QImage:
     from .widgets.plots import PosturePlot
     plot = PosturePlot()
     plot.show_figures(data)
-    plot.series.hide()  # the colours are named in the legend table instead
+    plot.for_print()  # the colours are named in the legend line instead
     return _render(plot, FIGURE_SIZE)
 
 
@@ -240,9 +246,9 @@ def write_report(path: str | Path, inputs: ReportInputs) -> Path:
                                      QMarginsF(15, 15, 15, 15), QPageLayout.Unit.Millimeter))
     writer.setTitle("magcal session report")
     writer.setCreator(f"magcal {magcal.__version__}")
+    writer.setResolution(PDF_DPI)
     document = build_document(inputs)
-    document.setPageSize(QSizeF(writer.width(), writer.height()))
-    document.print_(writer)
+    document.print_(writer)  # lays the document out on the writer's pages
     del writer  # ends the PDF
     os.replace(partial, path)
     return path

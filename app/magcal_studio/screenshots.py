@@ -10,6 +10,7 @@ a blank 3D view. They are printed and make the exit status 1.
 
 from __future__ import annotations
 
+import json
 import re
 import sys
 from pathlib import Path
@@ -21,6 +22,7 @@ from PySide6.QtWidgets import QAbstractButton, QComboBox, QLabel, QTabWidget, QW
 
 STEP_MS = 100
 STEP_TIMEOUT_MS = 120000
+SUMMARY = "screenshots.json"  # the pictures and the problems found, for tests
 SETTLE_MS = 400  # plots and the 3D view redraw on timers: let them draw before a picture
 
 
@@ -46,9 +48,10 @@ def grab(window: QWidget) -> QImage:
 
 def _clipped(widget: QWidget) -> bool:
     """A one-line text narrower than it needs (cut off or elided)."""
+    if isinstance(widget, QLabel) and widget.wordWrap() and widget.text():
+        return widget.height() < widget.heightForWidth(widget.width()) - 1  # lines cut off
     if isinstance(widget, QLabel):
-        return (not widget.wordWrap() and bool(widget.text())
-                and widget.width() < widget.minimumSizeHint().width() - 1)
+        return bool(widget.text()) and widget.width() < widget.minimumSizeHint().width() - 1
     if isinstance(widget, QComboBox | QAbstractButton):  # a combo may shrink below its text
         return widget.width() < _needed(widget) - 1
     return False
@@ -102,6 +105,8 @@ class ScreenshotDrive:
         self.directory.mkdir(parents=True, exist_ok=True)
 
     def start(self) -> None:
+        for dock in (self.window.library_dock, self.window.log_dock):
+            dock.hide()  # the pages as a first start shows them, whatever was remembered
         self.clock.start()
         QTimer.singleShot(STEP_MS, self._tick)
 
@@ -123,6 +128,9 @@ class ScreenshotDrive:
     def _finish(self, error: str) -> None:
         if error:
             self.problems.append(error)
+        summary = {"pictures": [p.name for p in self.saved], "problems": self.problems,
+                   "opengl": bool(self.window.findChildren(QOpenGLWidget))}
+        (self.directory / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
         for problem in self.problems:
             print(problem, file=sys.stderr)
         print(f"screenshots: {len(self.saved)} pictures in {self.directory}")
@@ -240,4 +248,5 @@ class ScreenshotDrive:
             for index in range(min(2, unit.childCount())):
                 unit.child(index).setSelected(True)
         self.shot("library")
+        window.library_dock.hide()  # not remembered open for the next run
         return True

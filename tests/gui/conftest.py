@@ -4,13 +4,19 @@ the data directory isolated per test, windows closed (and their threads ended) a
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
-if not os.environ.get("DISPLAY"):
-    os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+import pytest
 
-from pathlib import Path  # noqa: E402
 
-import pytest  # noqa: E402
+@pytest.hookimpl(trylast=True)
+def pytest_configure(config):
+    """Offscreen only when there is no display once pytest-xvfb has had its turn: deciding
+    at import time (this conftest loads before the plugins configure) ran every test
+    offscreen, so the OpenGL view was never tested."""
+    if not os.environ.get("DISPLAY"):
+        os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+
 
 pytest.importorskip("PySide6")
 from PySide6.QtCore import QCoreApplication, QSettings, Qt  # noqa: E402

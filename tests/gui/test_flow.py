@@ -135,7 +135,12 @@ def test_degenerate_motion_is_refused_with_the_reason(make_window, qtbot):
     qtbot.waitUntil(lambda: motion.guidance is not None and motion.guidance.duration_s > 6,
                     timeout=15000)
     assert not motion.guidance.can_calibrate
-    assert motion.readiness.text() == "cannot calibrate yet"
+    # Early in the motion that is expected (the first phase is about one axis): no red yet,
+    # the reason only as a tooltip.
+    assert motion.readiness.text() == "keep moving"
+    assert motion.readiness.state == "idle"
+    assert "rotation about one axis only" in motion.readiness.toolTip()
+    assert motion.reason.text() == ""
     motion.stop_button.click()
     assert "rotation about one axis only" in window.messages.text
     compute = window.compute_page
@@ -165,7 +170,7 @@ def test_cancel_stops_the_computation(make_window, qtbot, saved_recording):
     qtbot.waitUntil(lambda: window.stack.currentWidget() is window.results_page,
                     timeout=60000)
     assert window.results_page.result.recording.has_reference
-    assert "heading RMSE" in window.results_page.table2.toPlainText()
+    assert window.results_page.table2.table2.rowCount() > 0
 
 
 def test_validation_on_a_second_recording_shows_table2(make_window, qtbot, saved_recording,
@@ -177,12 +182,13 @@ def test_validation_on_a_second_recording_shows_table2(make_window, qtbot, saved
     window.open_recording(saved_recording)
     qtbot.waitUntil(lambda: window.stack.currentWidget() is window.results_page, timeout=60000)
     window.validate_with(second_path)
-    qtbot.waitUntil(lambda: "validation.csv" in window.results_page.table2.toPlainText(),
-                    timeout=30000)
-    table2 = window.results_page.table2.toPlainText()
-    assert "validation.csv" in table2
-    assert "fusion + method 2" in table2
+    results = window.results_page
+    qtbot.waitUntil(lambda: "validation.csv" in results.table2.title.text(), timeout=30000)
+    assert "fusion + method 2" in results.table2.table2.cell_texts(0)
     assert window.results_page.tabs.currentWidget() is window.results_page.table2
+    # Figs. 3-5 and the 3D replay now show the validation trial against its reference.
+    assert results.figures.source == "validation.csv" and results.figures.has_reference
+    assert "fusion + method 2" in results.figures.heading_error
 
 
 def test_corrupt_profile_gives_a_message_not_a_crash(make_window, tmp_path):

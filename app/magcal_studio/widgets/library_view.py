@@ -6,8 +6,17 @@ import json
 
 from PySide6.QtCore import Qt
 from PySide6.QtGui import QFontDatabase
-from PySide6.QtWidgets import (QHBoxLayout, QMessageBox, QPlainTextEdit, QPushButton,
-                               QSplitter, QTreeWidget, QTreeWidgetItem, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QHBoxLayout,
+    QMessageBox,
+    QPlainTextEdit,
+    QPushButton,
+    QSplitter,
+    QTreeWidget,
+    QTreeWidgetItem,
+    QVBoxLayout,
+    QWidget,
+)
 
 from .. import library
 
@@ -43,7 +52,8 @@ def compare(docs: list[dict]) -> str:
     """The profiles side by side, one column each (A, B, ...), one row per axis: narrow
     enough for the library dock, never wrapped."""
     letters = "ABCDEFGH"[:len(docs)]
-    lines = [f"{letter}: {doc['method']}, {_when(doc)} UTC" for letter, doc in zip(letters, docs)]
+    lines = [f"{letter}: {doc['method']}, {_when(doc)} UTC"
+             for letter, doc in zip(letters, docs, strict=True)]
     header = "".join(f"{letter:>11}" for letter in letters)
     if len(docs) == 2:
         header += f"{'B - A':>11}"
@@ -52,7 +62,7 @@ def compare(docs: list[dict]) -> str:
         if any(r is None for r in rows):
             continue
         lines += ["", label, f"{'':6}{header}"]
-        for axis, values in enumerate(zip(*rows)):
+        for axis, values in enumerate(zip(*rows, strict=True)):
             name = "xyz"[axis] if key != "alignment_zyz_deg" else ("psi", "theta", "phi")[axis]
             cells = "".join(f"{v:>11.5g}" for v in values)
             if len(values) == 2:

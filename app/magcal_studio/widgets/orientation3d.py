@@ -171,7 +171,7 @@ class BoxView(QWidget):
                                      (UNIT_CENTRE, UNIT_HALF, UNIT_COLOUR)):
             corners = box_corners(rotation, centre, half)
             camera = corners @ self._camera.T
-            for face, normal in zip(_FACES, _FACE_NORMALS):
+            for face, normal in zip(_FACES, _FACE_NORMALS, strict=True):
                 world = np.asarray(rotation) @ normal
                 if (self._camera @ world)[2] > 0:  # faces the camera
                     faces.append((camera[list(face), 2].mean(), corners[list(face)], colour,

@@ -22,7 +22,8 @@ def _rgba(colour: QColor, alpha: float = 1.0) -> tuple[float, float, float, floa
     return (colour.redF(), colour.greenF(), colour.blueF(), alpha)
 
 
-_TRIANGLE_NORMALS = np.repeat(scene._FACE_NORMALS, 2, axis=0)  # _TRIANGLES pairs follow scene._FACES
+# _TRIANGLES come in pairs, one pair per face of scene._FACES
+_TRIANGLE_NORMALS = np.repeat(scene._FACE_NORMALS, 2, axis=0)
 
 
 class _ShadedBox:
@@ -51,7 +52,8 @@ class GLBoxView(gl.GLViewWidget):
         self.setMinimumSize(240, 240)
         self.bodies: list[scene.Body] = []
         self.setCameraPosition(pos=QVector3D(0.0, 0.0, -0.4), distance=7.0,
-                               elevation=scene.CAMERA_ELEVATION_DEG, azimuth=scene.CAMERA_VIEW_AZIMUTH_DEG)
+                               elevation=scene.CAMERA_ELEVATION_DEG,
+                               azimuth=scene.CAMERA_VIEW_AZIMUTH_DEG)
         self._build_ground()
         self.boxes = [_ShadedBox(np.zeros(3), scene.HALF_SIZE, scene.SEGMENT_COLOUR),
                       _ShadedBox(scene.UNIT_CENTRE, scene.UNIT_HALF, scene.UNIT_COLOUR)]
@@ -60,7 +62,8 @@ class GLBoxView(gl.GLViewWidget):
         colours = np.repeat([_rgba(QColor(c)) for c in scene.AXIS_PENS], 2, axis=0)
         self.axes = gl.GLLinePlotItem(pos=axes, color=colours, width=3, mode="lines",
                                       antialias=True, glOptions="opaque")
-        self.axis_labels = [gl.GLTextItem(pos=scene.UNIT_CENTRE + 1.1 * scene.AXIS_LENGTH * np.eye(3)[a],
+        label_at = scene.UNIT_CENTRE + 1.1 * scene.AXIS_LENGTH * np.eye(3)
+        self.axis_labels = [gl.GLTextItem(pos=label_at[a],
                                           text="xyz"[a], color=QColor(scene.AXIS_PENS[a]),
                                           font=QApplication.font())
                             for a in range(3)]
@@ -83,7 +86,8 @@ class GLBoxView(gl.GLViewWidget):
         self.world = gl.GLLinePlotItem(
             pos=triad, color=np.repeat([_rgba(QColor(c)) for c in scene.AXIS_PENS], 2, axis=0),
             width=2, mode="lines", antialias=True)
-        north = np.array([[0, scene.GRID_HALF - 0.8, scene.GROUND_Z], [0, scene.GRID_HALF, scene.GROUND_Z]])
+        half, ground = scene.GRID_HALF, scene.GROUND_Z
+        north = np.array([[0, half - 0.8, ground], [0, half, ground]])
         self.north = gl.GLLinePlotItem(pos=north, color=_rgba(QColor(scene.AXIS_PENS[1])), width=4,
                                        mode="lines", antialias=True)
         bold = QFont(QApplication.font())
@@ -92,7 +96,7 @@ class GLBoxView(gl.GLViewWidget):
                                            color=QColor(scene.AXIS_PENS[a]),
                                            font=QApplication.font())
                              for a, label in enumerate(scene.WORLD_LABELS)]
-        self.world_labels.append(gl.GLTextItem(pos=(0, scene.GRID_HALF + 0.3, scene.GROUND_Z), text="N",
+        self.world_labels.append(gl.GLTextItem(pos=(0, half + 0.3, ground), text="N",
                                                color=QColor(scene.AXIS_PENS[1]), font=bold))
         for item in (self.grid, self.world, self.north, *self.world_labels):
             self.addItem(item)
@@ -115,7 +119,8 @@ class GLBoxView(gl.GLViewWidget):
         self.bodies = list(bodies)
         if bodies:
             self._place_solid(bodies[0].rotation)
-        for item, body in zip(self.outlines, [*bodies[1:], *[None] * MAX_OUTLINES]):
+        spare = [None] * (MAX_OUTLINES - len(bodies[1:MAX_OUTLINES + 1]))
+        for item, body in zip(self.outlines, [*bodies[1:MAX_OUTLINES + 1], *spare], strict=True):
             item.setVisible(body is not None)
             if body is not None:
                 corners = (scene._CORNERS * scene.HALF_SIZE) @ np.asarray(body.rotation).T

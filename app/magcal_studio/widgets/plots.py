@@ -10,8 +10,14 @@ import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt, Signal
 from PySide6.QtGui import QIcon, QPainter, QPalette, QPen, QPixmap
-from PySide6.QtWidgets import (QHBoxLayout, QLabel, QListWidget, QListWidgetItem, QVBoxLayout,
-                               QWidget)
+from PySide6.QtWidgets import (
+    QHBoxLayout,
+    QLabel,
+    QListWidget,
+    QListWidgetItem,
+    QVBoxLayout,
+    QWidget,
+)
 
 from .. import figures
 from .theme import AXIS_PENS, SERIES_COLOURS, align_left_axes, palette_colour
@@ -19,11 +25,13 @@ from .theme import AXIS_PENS, SERIES_COLOURS, align_left_axes, palette_colour
 PARAMETERS = (("sensitivity", "sensitivity G (raw per unit field)"), ("offset", "offset B (raw)"))
 LIVE_TITLES = ("sensitivity G", "offset B (raw)")  # the live plot is narrow: short titles
 ANGLES = figures.ANGLES
+LEGEND_ROW_PX = 22
 
 
 class _Stack(QWidget):
     """Plots stacked in a column, x-linked, with a common left-axis width; with
-    ``legend_columns`` > 0, a legend row above them (a legend inside a plot would cover the curves)."""
+    ``legend_columns`` > 0, a legend row above them (a legend inside a plot would cover the
+    curves)."""
 
     def __init__(self, titles, legend_columns: int = 0, parent=None):
         super().__init__(parent)
@@ -115,6 +123,7 @@ class LiveEstimatePlot(_Stack):
                        for plot in self.plots]
         for axis, curve in enumerate(self.curves[0]):
             self.name_curve(curve, "xyz"[axis])
+        self.layout_widget.ci.layout.setRowFixedHeight(0, LEGEND_ROW_PX)  # one line: x y z
         self.waiting = QLabel(self.WAITING, wordWrap=True)
         self.waiting.setAlignment(Qt.AlignmentFlag.AlignCenter)
         self.layout().addWidget(self.waiting)
@@ -181,7 +190,9 @@ class PosturePlot(QWidget):
             self.cursors.append(line)
         self.curves: dict[str, list] = {}
         self.figures = None
-        side = QVBoxLayout()
+        self.side_panel = QWidget()
+        side = QVBoxLayout(self.side_panel)
+        side.setContentsMargins(0, 0, 0, 0)
         side.addWidget(QLabel("Series"))
         side.addWidget(self.series, 1)
         right = QVBoxLayout()
@@ -189,7 +200,7 @@ class PosturePlot(QWidget):
         right.addWidget(self.stack, 1)
         layout = QHBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
-        layout.addLayout(side)
+        layout.addWidget(self.side_panel)
         layout.addLayout(right, 1)
 
     def colour(self, name: str):
@@ -242,6 +253,12 @@ class PosturePlot(QWidget):
         item.setFlags(item.flags() | Qt.ItemFlag.ItemIsUserCheckable)
         item.setCheckState(Qt.CheckState.Checked)
         self.series.addItem(item)
+
+    def for_print(self) -> None:
+        """Only the figures: no series list, no cursor (the report names the colours)."""
+        self.side_panel.hide()
+        for line in self.cursors:
+            line.hide()
 
     def shown(self) -> list[str]:
         """The ticked series, in list order."""
