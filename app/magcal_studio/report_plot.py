@@ -1,4 +1,5 @@
-"""The paper's Figs. 3-5 for a validation report: roll, pitch and yaw over time.
+"""The paper's Figs. 3-5 for a validation report: roll, pitch and yaw over time and the
+heading error.
 
 Reference, gyro integration only, fusion without calibration and fusion with each profile,
 drawn with pyqtgraph and saved with its ImageExporter. Used by ``magcal validate --plot``
@@ -35,33 +36,38 @@ def _nan_unwrap(angle: np.ndarray) -> np.ndarray:
 
 
 def save_validation_plot(report: ValidationReport, path: str | Path) -> Path:
-    """Draw the three angle plots of ``report`` into a PNG at ``path``."""
+    """Draw the angle plots of ``report`` (roll, pitch, yaw wrapped as the app draws them,
+    and the heading error over time) into a PNG at ``path``."""
+    from .figures import REFERENCE, WRAPPED, from_report, gaps_at_wraps
     pg.mkQApp("magcal validate")
     pg.setConfigOptions(antialias=True, background="w", foreground="k")
     layout = pg.GraphicsLayoutWidget()
     layout.resize(*SIZE)
-    reference = report.reference_euler_deg.copy()
-    reference[:, 2] = continuous_yaw(reference[:, 2], np.zeros(len(reference)))
+    data = from_report(report)
+    titles = [f"{name} (deg)" for name in ANGLES] + ["heading error (deg)"]
     plots = []
-    for axis, name in enumerate(ANGLES):
-        plot = layout.addPlot(row=axis, col=0, title=f"{name} (deg)")
+    for row, title in enumerate(titles):
+        plot = layout.addPlot(row=row, col=0, title=title)
         plot.showGrid(x=True, y=True, alpha=0.3)
-        if axis == 0:
+        if row == 0:
             plot.addLegend(offset=(10, 5))
-        curve = plot.plot(report.time, reference[:, axis], pen=REFERENCE_PEN, name="reference",
-                          connect="finite")
-        curve.setZValue(1)  # the reference stays visible on top of the estimates
+        if plots:
+            plot.setXLink(plots[0])
         plots.append(plot)
-    for index, row in enumerate(report.rows):
-        pen = pg.mkPen(pg.intColor(index, hues=max(len(report.rows), 3)), width=1.5)
-        angles = row.euler_deg.copy()
-        angles[:, 2] = continuous_yaw(angles[:, 2], reference[:, 2])
-        for axis, plot in enumerate(plots):
-            plot.plot(report.time, angles[:, axis], pen=pen, name=row.name)
+    for index, (name, angles) in enumerate(data.euler.items()):
+        reference = name == REFERENCE
+        pen = REFERENCE_PEN if reference else pg.mkPen(
+            pg.intColor(index - 1, hues=max(len(report.rows), 3)), width=1.5)
+        for axis, plot in enumerate(plots[:3]):
+            t, y = ((data.time, angles[:, axis]) if axis not in WRAPPED
+                    else gaps_at_wraps(data.time, angles[:, axis]))
+            curve = plot.plot(t, y, pen=pen, name=name if axis == 0 else None,
+                              connect="finite")
+            curve.setZValue(1 if reference else 0)  # the reference on top of the estimates
+        if name in data.heading_error:
+            plots[3].plot(data.time, data.heading_error[name], pen=pen, connect="finite")
     plots[-1].setLabel("bottom", "time", units="s")
-    plots[-1].setTitle("yaw (deg), constant heading offset to the reference removed")
-    for plot in plots[1:]:
-        plot.setXLink(plots[0])
+    plots[2].setTitle("yaw (deg), constant heading offset to the reference removed")
     layout.show()  # lays the scene out (offscreen: nothing appears)
     exporter = ImageExporter(layout.scene())
     exporter.parameters()["width"] = SIZE[0]

@@ -264,3 +264,26 @@ def test_results_and_library_keep_the_window_width(tmp_path):
     done, _, summaries = _drive(tmp_path, "1280x800", "offscreen", "light")
     problems = [p for _, s in summaries.values() for p in s["problems"]]
     assert done.returncode == 0 and not problems, problems
+
+
+def test_save_report_from_the_results_page_lists_the_saved_profiles(make_window, qtbot,
+                                                                    recordings, tmp_path):
+    if not shutil.which("pdftotext"):
+        pytest.skip("needs pdftotext (Debian: poppler-utils)")
+    calibration, trial = recordings
+    window = make_window(autoconnect=False)
+    window.open_recording(calibration)
+    qtbot.waitUntil(lambda: window.stack.currentWidget() is window.results_page, timeout=60000)
+    results = window.results_page
+    window.validate_with(trial)
+    qtbot.waitUntil(lambda: "val.csv" in results.table2.title.text(), timeout=30000)
+    results.confirm_poor = lambda methods: True  # export whatever the verdicts say
+    saved = results.save_profiles()
+    path = results.save_report(tmp_path / "session.pdf")
+    text = unicodedata.normalize("NFKC", subprocess.run(
+        ["pdftotext", str(path), "-"], capture_output=True, text=True, check=True).stdout)
+    assert "val.csv" in text  # Table 2 and the figures of the validation trial
+    flat = re.sub(r"\s+", "", text)  # a long name or digest may wrap in its cell
+    for profile in saved:
+        assert profile.name in flat
+        assert hashlib.sha256(profile.read_bytes()).hexdigest() in flat

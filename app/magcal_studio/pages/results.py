@@ -76,6 +76,11 @@ class ResultsPage(Page):
         self.tabs.addTab(self.posture, "Posture (Figs. 3-5)")
         self.tabs.addTab(self.table2, "Table 2")
         self.tabs.addTab(self._replay_tab(), "3D replay")
+        report = QPushButton("Save &report...", toolTip="One PDF with the session, Table 1, "
+                             "the verdicts, Table 2, Figs. 3-5, a 3D snapshot and the saved "
+                             "profiles with their sha256")
+        report.clicked.connect(self._save_report_dialog)
+        self.tabs.setCornerWidget(report)
         self.body.addWidget(self.tabs, 1)
         self.body.addLayout(self._export_bar())
 
@@ -257,6 +262,35 @@ class ResultsPage(Page):
             return
         sample = self.figures.at(seconds)
         self.frame.setValue(int(np.searchsorted(self._frames, sample)))
+
+    def save_report(self, path) -> Path | None:
+        """The session report PDF (see :mod:`magcal_studio.report`) at ``path``."""
+        from ..report import ReportInputs, write_report
+        if self.result is None:
+            return None
+        shown = self.table2.report
+        validation = shown if shown is not None and shown is not self.result.report else None
+        details = {"athlete_id": self.context.session.athlete_id,
+                   "segment": self.context.session.segment_label,
+                   "unit_id": self.context.session.unit_id}
+        try:
+            written = write_report(path, ReportInputs(self.result, validation, details,
+                                                      list(self.saved)))
+        except OSError as exc:
+            self.context.messages.show_message(f"the report could not be written ({exc}): "
+                                               "choose another folder", "error")
+            return None
+        log.info("report written to %s", written)
+        return written
+
+    def _save_report_dialog(self) -> None:
+        if self.result is None:
+            return
+        stem = Path(self.result.recording.name).name.split(".")[0]
+        path, _ = QFileDialog.getSaveFileName(self, "Save the session report",
+                                              f"{stem}-report.pdf", "PDF (*.pdf)")
+        if path:
+            self.save_report(path)
 
     def leaving(self) -> None:
         self.play.setChecked(False)
