@@ -5,6 +5,8 @@ unplugged mid-motion; a refused unit among good ones."""
 from __future__ import annotations
 
 import json
+import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -170,7 +172,8 @@ def test_unplugged_unit_keeps_its_recording_while_the_others_go_on(make_set_wind
     assert load_recording(kept).duration == recording.duration, "the kept file is unchanged"
 
 
-def test_refused_unit_among_good_ones(make_set_window, qtbot, tmp_path, monkeypatch):
+def test_refused_unit_among_good_ones(make_set_window, qtbot, tmp_path, monkeypatch,
+                                     screenshot):
     """Unit 3's emulated motion turns about one axis only: the excitation check refuses it;
     the summary and set.json say why, and the two others export."""
     original = emulator.simulation_config
@@ -201,6 +204,17 @@ def test_refused_unit_among_good_ones(make_set_window, qtbot, tmp_path, monkeypa
     assert doc["profiles"][2]["refused"] == cause
     assert sorted(p.name for p in (tmp_path / "set").iterdir()) == [
         "SIM-0001.json", "SIM-0002.json", "set.json"]
+    screenshot(window, "set-4-summary-refused")
+    report = window.write_report(tmp_path / "set-report.pdf")
+    if shutil.which("pdftotext"):
+        text = subprocess.run(["pdftotext", str(report), "-"], capture_output=True, text=True,
+                              check=True).stdout
+        flat = " ".join(text.split())
+        for section in ("SIM-0001: pelvis", "SIM-0002: left thigh", "SIM-0003: right thigh"):
+            assert section in flat
+        assert "SIM-0001.json" in flat and "SIM-0002.json" in flat  # the exported profiles
+        assert "SIM-0003.json" not in flat
+        assert flat.count("rotation about one axis only") >= 2  # the summary and its section
 
 
 def test_body_map_click_assigns_the_selected_unit_and_a_slip_is_caught(make_set_window, qtbot):

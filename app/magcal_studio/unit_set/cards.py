@@ -79,6 +79,7 @@ class UnitCard(QGroupBox):
         grid.addWidget(self.coverage, 5, 0, 1, 3)
         grid.addWidget(self.readiness, 6, 0, 1, 3, Qt.AlignmentFlag.AlignLeft)
         grid.addWidget(self.reason, 7, 0, 1, 3)
+        grid.setRowStretch(8, 1)  # cards of a row share its height: keep their rows on top
         self._shown: dict[str, object] = {}
 
     def _changed(self, key: str, value) -> bool:

@@ -352,6 +352,10 @@ class SummaryPage(QWidget):
         layout.addLayout(buttons)
         layout.addWidget(self.saved)
 
+    def showEvent(self, event) -> None:
+        super().showEvent(event)
+        self.table.resizeRowsToContents()  # the wrapped remarks at the width they have now
+
     def show_outcomes(self, outcomes: list[UnitOutcome]) -> None:
         self.table.setRowCount(len(outcomes))
         for row, outcome in enumerate(outcomes):
