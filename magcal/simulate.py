@@ -155,6 +155,8 @@ class Simulator:
         t0, out = cfg.still_s, []
         for weight, amp, freq in phases:
             length = moving * weight / total
+            if length <= 0:  # shorter than the still start: no motion at all
+                continue
             out.append((t0, length, np.radians(amp) * cfg.motion_amplitude_scale, np.asarray(freq)))
             t0 += length
         return out

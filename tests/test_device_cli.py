@@ -108,6 +108,7 @@ def test_unplug_during_record_leaves_a_complete_recording(tmp_path):
     assert stats["dropped"] == stats["crc_errors"] == 0 and stats["truncated"] == 1
     np.testing.assert_allclose(np.diff(recording.time), 1 / rate, atol=1e-6)
     assert side["ended"].startswith("disconnected")
+    assert side["rate_hz"] == pytest.approx(rate, rel=1e-3)  # measured, not the description's
 
 
 def test_emulate_then_record_with_faults_gives_a_loadable_recording(tmp_path):

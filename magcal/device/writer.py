@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
+from .. import __version__, outputs
 from ..errors import InputError
 from ..recording import SENSOR_COLUMNS, csv_header, write_atomic
 from ..serialise import utc_now
@@ -30,16 +30,8 @@ _FORMAT = ["%.6f"] + ["%.10g"] * 9  # time to the microsecond, sensors at full p
 
 def check_writable(path: str | Path) -> None:
     """InputError unless a recording can be streamed to ``path`` (leaves no file behind)."""
-    path = Path(path)
-    _refuse_gzip(path)
-    existed = path.exists()
-    try:
-        open(path, "ab").close()
-    except OSError as exc:
-        raise InputError(f"cannot write {path} ({exc.strerror or exc}): "
-                         "choose a writable output path") from None
-    if not existed:
-        path.unlink()
+    _refuse_gzip(Path(path))
+    outputs.check_writable(path, "recording")
 
 
 def _refuse_gzip(path: Path) -> None:
@@ -129,7 +121,10 @@ class RecordingWriter:
     def _write_side_file(self, status: dict, ended: str | None = None) -> None:
         """``ended`` stays null while recording: a null after the fact means a crash."""
         duration = self.last_time - self.first_time if self.samples > 1 else 0.0
+        measured = (self.samples - 1) / duration if duration > 0 else None
         side = {"format": "magcal-recording-meta", "recording": self.path.name, **self.meta,
+                "nominal_rate_hz": self.meta.get("rate_hz"),
+                "rate_hz": round(measured, 3) if measured else self.meta.get("rate_hz"),
                 "samples": self.samples, "duration_s": round(duration, 6),
                 "updated_utc": utc_now(), "ended": ended, "acquisition": status}
         write_atomic(self.meta_path, json.dumps(side, indent=1) + "\n")
