@@ -287,3 +287,55 @@ def test_save_report_from_the_results_page_lists_the_saved_profiles(make_window,
     for profile in saved:
         assert profile.name in flat
         assert hashlib.sha256(profile.read_bytes()).hexdigest() in flat
+
+
+# -- the motion page's flow -----------------------------------------------------------------------
+def _guidance(duration_s: float, can_calibrate: bool, ready: bool = False):
+    from magcal.calibration.quality import N_REGIONS
+    from magcal.guidance import Guidance
+    fraction = np.ones(3) if ready else np.array([1.0, 0.0, 0.0])
+    return Guidance(duration_s, 360 * fraction, fraction, np.zeros(N_REGIONS, dtype=int),
+                    30.0 if ready else 5.0, can_calibrate,
+                    "" if can_calibrate else "rotation about one axis only (body x)", ready,
+                    "Bend and stretch the elbow.")
+
+
+def test_motion_page_is_calm_early_and_names_the_fault_later(make_window):
+    window = make_window(autoconnect=False)
+    motion = window.motion_page
+    motion.entered()
+    motion.show_guidance(_guidance(5.0, can_calibrate=False))
+    assert (motion.readiness.text(), motion.readiness.state) == ("keep moving", "idle")
+    assert motion.reason.text() == ""
+    motion.show_guidance(_guidance(40.0, can_calibrate=False))
+    assert (motion.readiness.text(), motion.readiness.state) == ("cannot calibrate yet", "fail")
+    assert "rotation about one axis only" in motion.reason.text()
+    motion.leaving()
+
+
+def test_validation_motion_is_titled_so_and_stops_only_when_ready(make_window):
+    window = make_window(autoconnect=False)
+    motion = window.motion_page
+    motion.validation = True
+    motion.entered()
+    assert motion.heading.text() == "Validation motion"
+    assert "validate" in motion.stop_button.text()
+    motion.show_guidance(_guidance(26.0, can_calibrate=True))
+    assert motion.readiness.text() == "calibratable, keep moving"
+    assert not motion.stop_button.isEnabled()  # the badge and the button agree
+    motion.show_guidance(_guidance(45.0, can_calibrate=True, ready=True))
+    assert motion.stop_button.isEnabled()
+    motion.leaving()
+    motion.validation = False
+    motion.entered()
+    assert motion.heading.text() == "Calibration motion" and motion.stop_button.isEnabled()
+    motion.leaving()
+
+
+def test_live_method1_plot_waits_with_a_sentence_not_empty_axes(qtbot):
+    from magcal_studio.widgets.plots import LiveEstimatePlot
+    plot = LiveEstimatePlot()
+    qtbot.addWidget(plot)
+    plot.show()
+    assert plot.waiting.isVisible() and not plot.layout_widget.isVisible()
+    assert [label.text for _, label in plot.legend.items] == ["x", "y", "z"]
