@@ -128,7 +128,7 @@ class BoxView(QWidget):
         painter = QPainter(self)
         painter.setRenderHint(QPainter.RenderHint.Antialiasing)
         painter.fillRect(self.rect(), palette_colour(QPalette.ColorRole.Base))
-        self._scale = min(self.width(), self.height()) / 5.6
+        self._scale = min(self.width(), self.height()) / 5.0
         self._centre = QPointF(self.width() / 2, self.height() * 0.46)
         self._paint_ground(painter)
         if self.bodies:

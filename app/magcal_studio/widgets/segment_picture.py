@@ -49,7 +49,8 @@ class SegmentPicture(QWidget):
         size = min(self.width(), self.height() * 0.75)
         origin = QPointF(self.width() / 2, (self.height() - size / 0.75) / 2)
         point = lambda xy: origin + QPointF(xy[0] * size / 0.75, xy[1] * size / 0.75)  # noqa
-        body = palette_colour(QPalette.ColorRole.Mid)
+        body = palette_colour(QPalette.ColorRole.Text)  # Mid is near-black on dark palettes
+        body.setAlpha(110)
         accent = palette_colour(QPalette.ColorRole.Highlight)
         chosen = lambda name, side: name == self.segment and side in ("", self.side)  # noqa
         for name, side, a, b in self._bones():
