@@ -9,12 +9,14 @@ motion, export) is in :mod:`magcal.unit_set`; this window shows it.
 
 Timers: the controller polls the ports every 30 ms, the cards redraw every ``DISPLAY_MS``,
 guidance for each recording unit runs on the worker pool every ``GUIDANCE_MS`` and method 1
-(for the coverage) every ``LIVE_FIT_MS``; nothing blocks the GUI thread.
+(for the coverage) every ``LIVE_FIT_MS`` (less often beyond ``UNITS_AT_FULL_PACE`` units);
+nothing blocks the GUI thread.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from pathlib import Path
 
@@ -60,6 +62,8 @@ DISPLAY_MS = 30
 STATS_EVERY = 8  # display ticks between two updates of the rate and loss badges
 GUIDANCE_MS = 500
 LIVE_FIT_MS = 2000
+#: Beyond this many units, each unit's live analysis runs less often (two cores share them all).
+UNITS_AT_FULL_PACE = 4
 STEPS = ("Units and segments", "Connect and move", "Compute all", "Results")
 
 
@@ -206,8 +210,9 @@ class UnitSetWindow(QMainWindow):
             card.reset()
         self.live.start_button.setEnabled(False)
         self.live.stop_button.setEnabled(True)
-        for timer in (self._guidance_timer, self._fit_timer):
-            timer.start()
+        slower = max(1, math.ceil(len(self.units) / UNITS_AT_FULL_PACE))
+        self._guidance_timer.start(GUIDANCE_MS * slower)
+        self._fit_timer.start(LIVE_FIT_MS * slower)
         self._refresh_guidance_view()
 
     def _stop_live(self) -> None:
