@@ -254,7 +254,7 @@ class MainWindow(QMainWindow):
                                        "second recording", "warn")
             return None
         return self.context.jobs.start(
-            tasks.validate_recording, path, result.calibrations,
+            tasks.validate_recording, path, result.session,
             on={"finished": self._validated,
                 "failed": lambda m: self.messages.show_message(m, "error")})
 

@@ -64,6 +64,7 @@ def run_posture(args) -> int:
     if args.format == "opensense":
         return run_posture_opensense(args)
     args.recording, args.profile = single_posture_inputs(args)
+    check_writable(args.output, "posture file")
     if args.gyro_only and (args.profile or args.no_mag):
         raise InputError("--gyro-only uses no magnetometer: drop --profile and --no-mag")
     if args.profile and args.no_mag:

@@ -67,20 +67,24 @@ def test_guided_calibration_exports_the_profile_calibrate_gives(make_window, qtb
     qtbot.waitUntil(lambda: window.stack.currentWidget() is window.results_page, timeout=60000)
     results = window.results_page
     assert list(results.result.calibrations) == list(METHODS)
-    assert results.table1.columnCount() == 1 + len(METHODS)
-    assert "\u00b1" in results.table1.item(0, 1).text()
+    assert results.table1.columnCount() == len(METHODS)
+    assert "\u00b1" in results.table1.item(0, 0).text()
+    assert results.method.currentData() == results.result.session.recommendation().method
     screenshot(window, "6-results")
     for index in range(results.tabs.count()):
         results.tabs.setCurrentIndex(index)
         screenshot(window, f"6-results-{index}-{results.tabs.tabText(index).split()[0]}")
 
     results.all_methods.setChecked(True)
+    results.confirm_poor = lambda methods: pytest.fail(f"unexpected failed verdict: {methods}")
     paths = results.save_profiles()
+    assert results.save_profiles() == paths  # saving again writes no duplicate
     assert len(paths) == len(METHODS)
     saved = load_recording(window.context.unit.last_recording)
     for path in paths:
         doc = read_profile(path)  # validates against the schema
-        assert doc["subject"] == {"athlete_id": "A017", "segment": "right forearm"}
+        assert doc["subject"] == {"athlete_id": "A017", "segment": "right forearm",
+                                  "side": "right"}
         assert doc["sensor"]["unit_id"] == "SIM-0001"
         method = next(m for m, cal in results.result.calibrations.items()
                       if cal.method == doc["method"])
@@ -205,20 +209,23 @@ def test_library_lists_compares_and_deletes_with_confirmation(make_window, qtbot
                                                               saved_recording, monkeypatch):
     from PySide6.QtWidgets import QMessageBox
     window = make_window(autoconnect=False)
-    window.session_page.athlete.setText("B002")
+    window.session_page.athlete.setText("B002")  # the previous session's widgets...
     window.session_page.unit_id.setText("IMU-07")
-    window.open_recording(saved_recording)
+    window.open_recording(saved_recording)  # ...do not label a recording opened from a file
     qtbot.waitUntil(lambda: window.stack.currentWidget() is window.results_page, timeout=60000)
     results = window.results_page
     results.all_methods.setChecked(True)
+    results.confirm_poor = lambda methods: pytest.fail(f"unexpected failed verdict: {methods}")
     paths = results.save_profiles()
+    assert results.save_profiles() == paths  # saving again writes no duplicate
     library = window.library
     library.refresh()
     unit = library.tree.topLevelItem(0)
-    assert unit.text(0) == "IMU-07" and unit.childCount() == len(paths)
+    unit_id = load_recording(saved_recording).meta["unit_id"]
+    assert unit_id != "IMU-07" and unit.text(0) == unit_id and unit.childCount() == len(paths)
     unit.child(0).setSelected(True)
     unit.child(1).setSelected(True)
-    assert "difference" in library.details.toPlainText()
+    assert "B - A" in library.details.toPlainText()
     monkeypatch.setattr(QMessageBox, "question", lambda *a, **k: QMessageBox.StandardButton.No)
     library.delete_selected()
     assert all(p.exists() for p in paths)
@@ -259,7 +266,7 @@ def test_self_test_option_exits_zero(tmp_path):
     import subprocess
     import sys
     env = {**os.environ, "QT_QPA_PLATFORM": os.environ.get("QT_QPA_PLATFORM", "offscreen"),
-           "MAGCAL_STUDIO_DATA": str(tmp_path), "XDG_CONFIG_HOME": str(tmp_path / "config")}
+           "MAGCAL_DATA_DIR": str(tmp_path), "XDG_CONFIG_HOME": str(tmp_path / "config")}
     done = subprocess.run([sys.executable, "-m", "magcal_studio", "--self-test"], env=env,
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr

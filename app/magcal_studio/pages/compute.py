@@ -50,14 +50,13 @@ class ComputePage(Page):
     def start(self) -> None:
         if self.job or not self.recording_path:
             return
-        methods = ", ".join(tasks.method_label(m) for m in tasks.METHODS)
+        methods = ", ".join(tasks.method_label(m) for m in tasks.METHOD_IDS)
         self.say(f"Computing {methods} from {self.recording_path.name}. The athlete may relax.")
         self.outcome = "running"
         self.progress.setValue(0)
         self._buttons(running=True)
-        sensor = self.context.unit.sensor
         self.job = self.context.jobs.start(
-            tasks.compute_session, self.recording_path, sensor,
+            tasks.compute_session, self.recording_path,
             on={"progress": self._on_progress, "finished": self._on_finished,
                 "failed": self._on_failed, "cancelled": self._on_cancelled,
                 "done": self._on_done})

@@ -8,15 +8,16 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QHBoxLayout, QHeaderView,
-                               QLabel, QPushButton, QSlider, QTableWidget,
+                               QLabel, QMessageBox, QPushButton, QSlider, QTableWidget,
                                QTableWidgetItem, QTabWidget, QTreeWidget, QTreeWidgetItem,
                                QVBoxLayout, QWidget)
 
 from magcal.errors import InputError
-from magcal.guidance import quality_verdicts
-from magcal.profile import build_profile, write_profile
+from magcal.profile import write_profile
 
-from .. import library, tasks
+from magcal import library
+
+from .. import tasks
 from ..figures import PostureFigures, build, from_report
 from ..widgets.orientation3d import Body, make_orientation_view
 from ..widgets.plots import ConvergencePlot, PosturePlot
@@ -27,27 +28,11 @@ from .base import Page
 log = logging.getLogger("magcal_studio")
 REPLAY_MS = 33
 REPLAY_HZ = 30.0  # frames of the 3D replay per second of recording
-TABLE1_ROWS = [("sensitivity", axis, f"G{axis}") for axis in "xyz"] + \
-    [("offset", axis, f"B{axis} (raw)") for axis in "xyz"] + \
-    [("alignment_zyz_deg", name, f"{symbol} (deg)")
-     for name, symbol in (("psi", "\u03c8"), ("theta", "\u03b8"), ("phi", "\u03c6"))]
 TABLE1_TIP = ("G: sensitivity (raw units per unit field), B: offset (raw units), \u03c8 \u03b8 "
-              "\u03c6: Z-Y-Z alignment angles; \u00b1 1 sigma where the method estimates it")
-
-
-def _decimals(sigmas: list[float]) -> int | None:
-    """Decimals that show the smallest sigma of a row with two significant digits."""
-    positive = [s for s in sigmas if s > 0]
-    if not positive:
-        return None
-    return int(np.clip(1 - np.floor(np.log10(min(positive))), 0, 6))
-
-
-def _cell(value: float, sigma: float | None, decimals: int | None) -> str:
-    if decimals is None:
-        return f"{value:.4g}"
-    text = f"{value:.{decimals}f}"
-    return text if sigma is None else f"{text} \u00b1 {sigma:.{decimals}f}"
+              "\u03c6: Z-Y-Z alignment angles (near \u03b8 = 0 only \u03c8 + \u03c6 is "
+              "determined, hence their large sigmas), S: off-diagonal soft iron, gyro bias and "
+              "magnetometer lag (refined method); \u00b1 1 sigma where the method estimates "
+              "it; '-' where the method's model fixes the parameter")
 
 
 class ResultsPage(Page):
@@ -138,13 +123,15 @@ class ResultsPage(Page):
         self.result, self.saved = result, []
         self.saved_label.clear()
         labels = {tasks.method_label(m): cal for m, cal in result.calibrations.items()}
+        advice = result.session.recommendation()
         self.say(f"{len(result.calibrations)} calibrations of {result.recording.name} "
-                 f"({len(result.recording)} samples, {result.recording.duration:.0f} s). Check "
-                 "the quality tab, then save the profile.")
+                 f"({len(result.recording)} samples, {result.recording.duration:.0f} s). "
+                 f"Recommended: {advice.reason}.")
         self.method.clear()
-        for method in result.calibrations:
-            self.method.addItem(tasks.method_label(method), method)
-        self.method.setCurrentIndex(max(0, self.method.findData("2")))
+        for method, outcome in result.session.results.items():
+            if outcome.calibration is not None:
+                self.method.addItem(f"{outcome.info.label} ({outcome.verdict})", method)
+        self.method.setCurrentIndex(max(0, self.method.findData(advice.method)))
         self._fill_table1(result)
         self._fill_quality(result)
         self.convergence.show_histories(labels)
@@ -177,25 +164,17 @@ class ResultsPage(Page):
         self._show_frame(0)
 
     def _fill_table1(self, result: tasks.SessionResult) -> None:
-        sensor = self.context.unit.sensor
-        columns = ["nominal"] + [tasks.method_label(m) for m in result.calibrations]
-        self.table1.setColumnCount(len(columns))
-        self.table1.setRowCount(len(TABLE1_ROWS))
-        self.table1.setHorizontalHeaderLabels(columns)
-        self.table1.setVerticalHeaderLabels([label for *_, label in TABLE1_ROWS])
-        for row, (key, axis, _) in enumerate(TABLE1_ROWS):
-            index = "xyz".index(axis) if axis in "xyz" else ("psi", "theta", "phi").index(axis)
-            nominal = {"sensitivity": getattr(sensor, "nominal_sensitivity", None),
-                       "offset": getattr(sensor, "nominal_offset", None)}.get(key)
-            self._set(row, 0, f"{nominal[index]:g}" if nominal is not None else "-")
-            cells = [(np.asarray(getattr(cal, key))[index], cal.uncertainty.get(key))
-                     for cal in result.calibrations.values()]
-            cells = [(value, None if sigma is None else sigma[index]) for value, sigma in cells]
-            decimals = _decimals([sigma for _, sigma in cells if sigma is not None])
-            for column, ((value, sigma), cal) in enumerate(
-                    zip(cells, result.calibrations.values()), 1):
-                fixed = key == "alignment_zyz_deg" and not cal.estimates_alignment
-                self._set(row, column, "-" if fixed else _cell(value, sigma, decimals))
+        """The session's Table 1 rows (the paper's order psi, theta, phi; then what richer
+        models add), one column per calibration."""
+        rows, methods = result.session.table1(), list(result.calibrations)
+        self.table1.setColumnCount(len(methods))
+        self.table1.setRowCount(len(rows))
+        self.table1.setHorizontalHeaderLabels([tasks.method_label(m) for m in methods])
+        self.table1.setVerticalHeaderLabels([f"{r.symbol} ({r.unit})" for r in rows])
+        for row, parameter in enumerate(rows):
+            texts = parameter.texts()
+            for column, method in enumerate(methods):
+                self._set(row, column, texts[method])
 
     def _set(self, row: int, column: int, text: str) -> None:
         item = QTableWidgetItem(text)
@@ -203,18 +182,18 @@ class ResultsPage(Page):
         self.table1.setItem(row, column, item)
 
     def _fill_quality(self, result: tasks.SessionResult) -> None:
+        """Each method's verdict and checks (the one set of rules, as the command line)."""
         self.quality.clear()
-        for method, cal in result.calibrations.items():
-            top = QTreeWidgetItem([tasks.method_label(method)])
-            for verdict in quality_verdicts(cal.quality):
-                item = QTreeWidgetItem([verdict.name, verdict.value, verdict.verdict,
-                                        verdict.reason])
-                item.setForeground(2, state_colour(verdict.verdict))
+        for method, outcome in result.session.results.items():
+            top = QTreeWidgetItem([tasks.method_label(method), "", outcome.verdict,
+                                   outcome.refusal])
+            top.setForeground(2, state_colour("fail" if outcome.verdict == "refused"
+                                              else outcome.verdict))
+            for check in outcome.checks:
+                item = QTreeWidgetItem([check["name"], f"{check['value']:.3g}",
+                                        check["verdict"], check["message"]])
+                item.setForeground(2, state_colour(check["verdict"]))
                 top.addChild(item)
-            self.quality.addTopLevelItem(top)
-        for method, reason in result.refusals.items():
-            top = QTreeWidgetItem([tasks.method_label(method), "", "refused", reason])
-            top.setForeground(2, state_colour("fail"))
             self.quality.addTopLevelItem(top)
         self.quality.expandAll()
         for column in range(3):
@@ -297,36 +276,69 @@ class ResultsPage(Page):
 
     # -- export -------------------------------------------------------------------------------
     def profile_documents(self, methods: list[str] | None = None) -> dict[str, dict]:
-        """Profile documents (CONTRACTS.md 3) with the session details, by method id."""
-        details, sensor = self.context.session, self.context.unit.sensor
-        unit = {"unit_id": details.unit_id, "model": getattr(sensor, "model", ""),
-                "mag_unit": getattr(sensor, "mag_unit", "")}
+        """Profile documents (CONTRACTS.md 3) by method id, built by the session from the
+        recording's metadata (the same documents the command line writes)."""
         if methods is None:
             methods = (list(self.result.calibrations) if self.all_methods.isChecked()
                        else [self.method.currentData()])
-        source = self.result.recording.source
-        return {m: build_profile(self.result.calibrations[m], sensor=unit,
-                                 subject=details.subject(), recording_path=source)
-                for m in methods}
+        return {m: self.result.session.profile(m) for m in methods}
 
     def save_profiles(self, directory: Path | None = None) -> list[Path]:
         """Save the chosen profile(s) to the library, or to ``directory``."""
         if self.result is None:
             return []
+        documents = self.profile_documents()
+        poor = [tasks.method_label(m) for m, doc in documents.items()
+                if doc["quality"].get("verdict") == "fail"]
+        if poor and not self.confirm_poor(", ".join(poor)):
+            return []
         try:
             paths = [library.save_to_library(doc) if directory is None else
                      write_profile(doc, directory / library.profile_path(doc, directory).name)
-                     for doc in self.profile_documents().values()]
+                     for doc in documents.values()]
         except (InputError, OSError) as exc:
             self.context.messages.show_message(f"the profile could not be saved ({exc}): "
                                                "choose another folder", "error")
             return []
-        self.saved += paths
-        self.saved_label.setText("saved " + ", ".join(str(p) for p in paths))
+        self.saved += [p for p in paths if p not in self.saved]
+        self.saved_label.setText(f"saved {len(paths)} profile(s) in {paths[0].parent}"
+                                 if paths else "")
+        self.saved_label.setToolTip("\n".join(str(p) for p in paths))
         log.info("saved %s", ", ".join(map(str, paths)))
         return paths
 
+    def confirm_poor(self, methods: str) -> bool:
+        """Ask before exporting a calibration whose quality verdict is fail."""
+        answer = QMessageBox.warning(
+            self, "Export a failed calibration?",
+            f"The quality verdict of {methods} is 'fail' (see the Quality tab): the profile "
+            "may give wrong headings. Export it anyway?",
+            QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
+            QMessageBox.StandardButton.No)
+        return answer == QMessageBox.StandardButton.Yes
+
     def _save_as_dialog(self) -> None:
-        folder = QFileDialog.getExistingDirectory(self, "Save the profile(s) in")
-        if folder:
-            self.save_profiles(Path(folder))
+        """One profile: a file name; all methods: a folder."""
+        if self.result is None:
+            return
+        if self.all_methods.isChecked():
+            folder = QFileDialog.getExistingDirectory(self, "Save the profiles in")
+            if folder:
+                self.save_profiles(Path(folder))
+            return
+        doc = self.result.session.profile(self.method.currentData())
+        suggested = library.profile_path(doc, Path.home()).name
+        path, _ = QFileDialog.getSaveFileName(self, "Save the profile as", suggested,
+                                              "Profiles (*.json)")
+        if path:
+            self._write_file(doc, Path(path))
+
+    def _write_file(self, doc: dict, path: Path) -> None:
+        try:
+            write_profile(doc, path)
+        except InputError as exc:
+            self.context.messages.show_message(str(exc), "error")
+            return
+        self.saved.append(path)
+        self.saved_label.setText(f"saved {path.name}")
+        self.saved_label.setToolTip(str(path))

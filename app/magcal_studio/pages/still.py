@@ -46,7 +46,11 @@ class StillPage(Page):
         try:
             unit.start_recording(new_recording_path(details.unit_id),
                                  {"unit_id": details.unit_id, "athlete_id": details.athlete_id,
-                                  "segment": details.segment_label})
+                                  "segment": details.segment_label,
+                                  "side": details.side if details.segment_label != details.segment
+                                  else "",
+                                  "model": getattr(unit.sensor, "model", ""),
+                                  "mag_unit": getattr(unit.sensor, "mag_unit", "")})
         except InputError as exc:
             self.context.messages.show_message(str(exc), "error")
             return

@@ -18,7 +18,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from .. import library
+from magcal import library
 
 COMPARED = (("sensitivity", "sensitivity"), ("offset", "offset"),
             ("alignment_zyz_deg", "alignment ZYZ (deg)"))
