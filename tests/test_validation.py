@@ -12,9 +12,17 @@ from magcal.cli import main
 from magcal.geometry import rotation_from_euler_deg, wxyz
 from magcal.profile import build_profile, write_profile
 from magcal.simulate import SimulationConfig, simulate
-from magcal.validation import (GYRO_ONLY, RAW_FUSION, error_angles, fusion_name, heading_offset,
-                               moving_mask, print_table2_demo, remove_heading_offset,
-                               validation_table)
+from magcal.validation import (
+    GYRO_ONLY,
+    RAW_FUSION,
+    error_angles,
+    fusion_name,
+    heading_offset,
+    moving_mask,
+    print_table2_demo,
+    remove_heading_offset,
+    validation_table,
+)
 
 CONFIG = SimulationConfig(motion="validation", duration_s=30)
 SVG = "{http://www.w3.org/2000/svg}"
