@@ -258,3 +258,12 @@ def test_the_main_window_opens_the_set_window(make_window, qtbot):
     assert isinstance(set_window, UnitSetWindow) and set_window.isVisible()
     assert len(set_window.setup.members()) == 3
     set_window.close()
+
+
+def test_a_unit_that_says_it_is_another_one_is_named_on_its_card(make_set_window, qtbot):
+    window = make_set_window(2, unit_options={1: {"unit_id": "SIM-0099"}})
+    connect(window, qtbot)
+    card = window.live.cards[1]
+    qtbot.waitUntil(lambda: "says it is SIM-0099" in card.title(), timeout=CONNECT_TIMEOUT_MS)
+    assert card.title().startswith("SIM-0002: left thigh")
+    assert window.live.cards[0].title() == "SIM-0001: pelvis"

@@ -98,6 +98,16 @@ class UnitCard(QGroupBox):
         if self._changed("seconds", text):
             self.samples.set(text, "idle")
 
+    def show_identity(self, unit_id: str, segment: str, said_id: str) -> None:
+        """The title; a unit that says it is another one is named (listed or strapped on
+        the wrong segment?)."""
+        title = f"{unit_id}: {segment}" + (f" \u2014 the unit says it is {said_id}!"
+                                           if said_id else "")
+        if self._changed("title", title):
+            self.setTitle(title)
+            self.setToolTip(f"listed as {unit_id}, but the unit identifies itself as "
+                            f"{said_id}: check the list and the straps" if said_id else "")
+
     def show_guidance(self, guidance: Guidance | None, has_fit: bool) -> None:
         if not self._changed("guidance", id(guidance)) or guidance is None:
             return

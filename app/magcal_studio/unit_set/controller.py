@@ -62,6 +62,13 @@ class LiveUnit:
         s = self.stats()
         return s.dropped + s.crc_errors + s.malformed + s.overruns
 
+    @property
+    def said_id(self) -> str:
+        """The id the unit gave in its stream when it differs from the listed one (a unit
+        strapped on or listed for another segment), else ''."""
+        said = self.acquisition.device_info.get("unit_id", "") if self.acquisition else ""
+        return said if said and said != self.member.unit_id else ""
+
     def latest(self, seconds: float) -> Samples | None:
         acq = self.acquisition
         return acq.buffer.latest(int(seconds * acq.rate_hz)) if acq else None
@@ -108,10 +115,10 @@ class UnitSetController(QObject):
     def _connect(self, unit: LiveUnit) -> None:
         if unit.simulated:
             sensor = sensor_for_protocol(self.protocol)
+            options = {"seed": unit.seed, "unit_id": unit.member.unit_id, **unit.options}
             acq = Acquisition.simulated(
                 self.protocol, self.simulated_rate_hz or sensor.rate_hz, sensor=sensor,
-                time_scale=self.time_scale, seed=unit.seed, unit_id=unit.member.unit_id,
-                **unit.options)
+                time_scale=self.time_scale, **options)
         else:
             acq = Acquisition(unit.member.port, self.protocol)
         try:

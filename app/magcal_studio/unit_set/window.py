@@ -305,6 +305,8 @@ class UnitSetWindow(QMainWindow):
                 card.show_stream(stats.rate_hz, unit.losses, unit.session.samples / max(
                     1.0, unit.acquisition.rate_hz if unit.acquisition else 1.0),
                     unit.connected)
+                card.show_identity(unit.member.unit_id, unit.member.segment_label,
+                                   unit.said_id)
             latest = unit.latest(TRACE_SECONDS / self.controller.time_scale
                                  if unit.simulated else TRACE_SECONDS)
             if latest is not None and len(latest):
