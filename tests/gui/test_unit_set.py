@@ -140,6 +140,7 @@ def test_three_units_connected_guided_computed_and_exported(make_set_window, qtb
     window.show_unit(1)
     assert window.results.currentWidget() is window.drill
     assert window.unit_results.table1.columnCount() >= 3
+    assert window.unit_results.context.session.segment_label == "left thigh"  # its own report
     screenshot(window, "set-5-unit")
     report = window.write_report(tmp_path / "set-report.pdf")
     assert report.read_bytes().startswith(b"%PDF")

@@ -390,7 +390,10 @@ class UnitSetWindow(QMainWindow):
         if result is None:
             self.messages.show_message(f"{outcome.member.unit_id}: {outcome.cause}", "warn")
             return
-        self.drill.title.setText(f"{outcome.member.unit_id}: {outcome.member.segment_label}")
+        member, details = outcome.member, self.unit_results.context.session
+        details.athlete_id, details.unit_id = self.athlete_id, member.unit_id  # its report's
+        details.segment, details.side = member.segment, member.side or "left"
+        self.drill.title.setText(f"{member.unit_id}: {member.segment_label}")
         self.unit_results.show_result(result)
         self.results.setCurrentWidget(self.drill)
 
