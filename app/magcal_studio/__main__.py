@@ -71,7 +71,26 @@ def display_problem() -> str:
     if missing:
         return (f"the X11 libraries Qt needs are missing ({', '.join(missing)}): install "
                 f"them, on Debian/Ubuntu: apt-get install {XCB_PACKAGES}")
+    if not x_server_answers(os.environ["DISPLAY"]):
+        return f"no X server answers on DISPLAY={os.environ['DISPLAY']}"
     return ""
+
+
+def x_server_answers(display: str) -> bool:
+    """Whether an X connection to ``display`` opens (Qt aborts when it does not)."""
+    library = ctypes.util.find_library("xcb")
+    if library is None:
+        return True  # nothing to ask with: let Qt try
+    xcb = ctypes.CDLL(library)
+    xcb.xcb_connect.restype = ctypes.c_void_p
+    xcb.xcb_connect.argtypes = [ctypes.c_char_p, ctypes.c_void_p]
+    xcb.xcb_connection_has_error.argtypes = [ctypes.c_void_p]
+    xcb.xcb_disconnect.argtypes = [ctypes.c_void_p]
+    connection = xcb.xcb_connect(display.encode(), None)
+    try:
+        return xcb.xcb_connection_has_error(connection) == 0
+    finally:
+        xcb.xcb_disconnect(connection)
 
 
 def choose_platform(args) -> str:

@@ -203,13 +203,17 @@ def test_report_of_a_missing_recording_is_one_message_and_no_file(tmp_path):
 
 
 # -- no display ---------------------------------------------------------------------------------
-def test_no_display_gives_one_message_not_an_abort(tmp_path):
+@pytest.mark.parametrize(("display", "said"), [(None, "no display"),
+                                               (":9876", "no X server answers")])
+def test_no_display_gives_one_message_not_an_abort(tmp_path, display, said):
     env = {k: v for k, v in os.environ.items()
            if k not in ("DISPLAY", "WAYLAND_DISPLAY", "QT_QPA_PLATFORM")}
+    if display:
+        env["DISPLAY"] = display  # set, but nothing listens there
     done = subprocess.run([sys.executable, "-m", "magcal_studio", "--simulated"], env=env,
                           capture_output=True, text=True, timeout=120)
-    assert done.returncode == 2
-    assert "no display" in done.stderr and "--self-test" in done.stderr
+    assert done.returncode == 2, done.stderr
+    assert said in done.stderr and "--self-test" in done.stderr
 
 
 # -- the screenshot drive -----------------------------------------------------------------------
