@@ -343,3 +343,23 @@ def test_live_method1_plot_waits_with_a_sentence_not_empty_axes(qtbot):
     plot.show()
     assert plot.waiting.isVisible() and not plot.layout_widget.isVisible()
     assert [label.text for _, label in plot.legend.items] == ["x", "y", "z"]
+
+
+def test_replay_and_posture_cursor_follow_each_other(make_window, qtbot, recordings):
+    calibration, _ = recordings
+    window = make_window(autoconnect=False)
+    window.open_recording(calibration)
+    qtbot.waitUntil(lambda: window.stack.currentWidget() is window.results_page, timeout=60000)
+    results = window.results_page
+    assert results.figures.has_reference  # the simulated recording carries one
+    results.frame.setValue(results.frame.maximum() // 2)
+    seconds = float(results.frame_label.text().split()[0])
+    assert results.posture.cursors[0].value() == pytest.approx(seconds, abs=0.05)
+    results.posture.cursors[2].setValue(12.0)  # dragged in the yaw plot
+    assert float(results.frame_label.text().split()[0]) == pytest.approx(12.0, abs=0.1)
+    bodies = results.orientation.bodies
+    assert bodies[0].name == figures.REFERENCE  # shaded; the ticked estimators outlined
+    assert {b.name for b in bodies[1:]} == set(results.figures.estimators)
+    results.posture.set_shown([figures.REFERENCE, "fusion + method 2"])
+    assert [b.name for b in results.orientation.bodies] == [figures.REFERENCE,
+                                                            "fusion + method 2"]
