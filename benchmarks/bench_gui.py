@@ -55,7 +55,7 @@ def measure(window, seconds: float, counter) -> dict:
         state["armed"] = time.perf_counter()
         QTimer.singleShot(PROBE_MS, fire)
 
-    frames0, redraws0, start = counter.frames, window.connect_page.plots.redraws, time.perf_counter()
+    frames0, start = counter.frames, time.perf_counter()
     arm()
     run_for(seconds)
     elapsed = time.perf_counter() - start

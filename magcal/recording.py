@@ -84,7 +84,7 @@ class Recording:
     def name(self) -> str:
         return self.source.name if self.source else "recording"
 
-    def slice(self, start: int, stop: int | None = None) -> "Recording":
+    def slice(self, start: int, stop: int | None = None) -> Recording:
         """Samples ``start:stop`` as a new recording (time keeps its origin)."""
         s = np.s_[start:stop]
         opt = lambda a: None if a is None else a[s]  # noqa: E731
@@ -94,7 +94,7 @@ class Recording:
             self.source,
         )
 
-    def split(self, fraction: float = 0.5) -> tuple["Recording", "Recording"]:
+    def split(self, fraction: float = 0.5) -> tuple[Recording, Recording]:
         cut = int(len(self) * fraction)
         return self.slice(0, cut), self.slice(cut)
 

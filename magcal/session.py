@@ -13,14 +13,22 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from .calibration import (METHOD_IDS, Calibration, KondoSettings, Preparation, RefinedSettings,
-                          calibrate, method_info, prepare)
+from .calibration import (
+    METHOD_IDS,
+    Calibration,
+    KondoSettings,
+    Preparation,
+    RefinedSettings,
+    calibrate,
+    method_info,
+    prepare,
+)
 from .calibration.methods import MethodInfo
 from .errors import CalibrationRefused
 from .profile import build_profile

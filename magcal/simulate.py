@@ -73,7 +73,7 @@ class SimulationConfig:
     acc_noise: float = 0.03
     acc_lsb_per_g: float | None = 256.0
 
-    def with_overrides(self, **kw) -> "SimulationConfig":
+    def with_overrides(self, **kw) -> SimulationConfig:
         return replace(self, **{k: v for k, v in kw.items() if v is not None})
 
 
@@ -234,7 +234,10 @@ def cut(recording: Recording, start_s: float, length_s: float) -> Recording:
 def decimate(recording: Recording, factor: int) -> Recording:
     """Every ``factor``-th sample (a slower unit sampling the same motion)."""
     s = np.s_[::factor]
-    opt = lambda a: None if a is None else a[s]
+
+    def opt(a):
+        return None if a is None else a[s]
+
     return Recording(recording.time[s], recording.gyr[s], recording.acc[s], recording.mag[s],
                      opt(recording.ref_quat), opt(recording.ref_euler_deg),
                      {k: v[s] for k, v in recording.extra.items()}, dict(recording.meta),
@@ -257,7 +260,10 @@ def add_still(recording: Recording, seconds: float, seed: int = 0) -> Recording:
         values = getattr(recording, name)
         level = values[0] * (name != "gyr")  # a still gyro reads zero (plus its noise)
         held[name] = np.vstack([level + rng.normal(0, _noise_level(values), (n, 3)), values])
-    pad = lambda a: None if a is None else np.vstack([np.repeat(a[:1], n, axis=0), a])
+
+    def pad(a):
+        return None if a is None else np.vstack([np.repeat(a[:1], n, axis=0), a])
+
     return Recording(np.concatenate([still_time, recording.time]), held["gyr"], held["acc"],
                      held["mag"], pad(recording.ref_quat), pad(recording.ref_euler_deg),
                      meta=dict(recording.meta), source=recording.source)

@@ -33,7 +33,8 @@ def test_method2_recovers_truth(paper_sim, init):
     assert err["median_deg"] < 0.15 and err["max_deg"] < 0.4
     sigma = cal.uncertainty
     # within 5 sigma of the truth (and sigmas are small but not absurdly so)
-    assert np.all(np.abs(cal.sensitivity - truth.sensitivity) < 5 * np.array(sigma["sensitivity"]) + 0.5)
+    tolerance = 5 * np.array(sigma["sensitivity"]) + 0.5
+    assert np.all(np.abs(cal.sensitivity - truth.sensitivity) < tolerance)
     assert np.all(np.abs(cal.offset - truth.offset) < 5 * np.array(sigma["offset"]) + 0.5)
     rotation_error = np.degrees(np.arccos((np.trace(cal.alignment.T @ truth.alignment) - 1) / 2))
     assert rotation_error < 0.1
@@ -82,7 +83,8 @@ def test_zyz_reporting_round_trip():
         np.testing.assert_allclose(zyz_deg(from_zyz_deg(angles)), angles, atol=1e-9)
 
 
-@pytest.mark.parametrize("motion, cause", [("static", "static"), ("yaw-only", "single-axis-rotation"),
+@pytest.mark.parametrize("motion, cause", [("static", "static"),
+                                           ("yaw-only", "single-axis-rotation"),
                                            ("single-plane", "single-axis-rotation")])
 def test_degenerate_motion_is_refused(motion, cause):
     recording, _ = simulate(SimulationConfig(motion=motion, duration_s=20), seed=0)

@@ -3,9 +3,14 @@
 import numpy as np
 import pytest
 
-from magcal.device.protocols import (FRAME_LEN, PROTOCOLS, crc16_ccitt_false, make_decoder,
-                                     make_encoder)
 from magcal.device.emulator import simulation_config
+from magcal.device.protocols import (
+    FRAME_LEN,
+    PROTOCOLS,
+    crc16_ccitt_false,
+    make_decoder,
+    make_encoder,
+)
 from magcal.recording import ACC, GYR, MAG, TIME
 from magcal.simulate import Simulator
 
@@ -81,12 +86,13 @@ def test_motioncal_keeps_one_kind_per_sample():
     raw, _ = stream("motioncal", n=10, kind="Raw")
     uni, _ = stream("motioncal", n=10, kind="Uni")
     decoder = make_decoder("motioncal")
-    rows = decoder.feed(b"".join(r + u for r, u in zip(raw, uni)))
+    rows = decoder.feed(b"".join(r + u for r, u in zip(raw, uni, strict=False)))
     assert len(rows) == 10 and decoder.stats.ignored == 10 and decoder.stats.malformed == 0
 
 
 @pytest.mark.parametrize("line", [b"Raw:1,2,3\n", b"Raw:1,2,3,4,5,6,7,8,x\n",
-                                  b"Uni:nan,0,0,0,0,0,0,0,0\n", b"Cal1:0,0,0,0,0,0,0,0,0\n", b"hello\r\n"])
+                                  b"Uni:nan,0,0,0,0,0,0,0,0\n", b"Cal1:0,0,0,0,0,0,0,0,0\n",
+                                  b"hello\r\n"])
 def test_motioncal_rejects_malformed_lines(line):
     good, _ = stream("motioncal", n=2)
     decoder = make_decoder("motioncal")
@@ -109,7 +115,7 @@ def test_garbage_and_corrupt_frames_are_counted_and_good_frames_kept(protocol):
     corrupt = rng.random(len(frames)) < 0.1
     noisy = rng.random(len(frames)) < 0.1
     data = b"".join((encoder.garbage(rng) if n else b"") + (encoder.corrupt(f) if c else f)
-                    for f, c, n in zip(frames, corrupt, noisy))
+                    for f, c, n in zip(frames, corrupt, noisy, strict=False))
     decoder = make_decoder(protocol)
     rows = feed_in_chunks(decoder, data, seed=5)
     np.testing.assert_allclose(rows[:, 1:], expected[~corrupt, 1:], rtol=1e-6,
@@ -126,7 +132,7 @@ def test_sequence_gaps_are_dropped_samples():
     keep = np.ones(50, bool)
     keep[[3, 10, 11, 12, 40]] = False
     decoder = make_decoder("binary-v1")
-    rows = decoder.feed(b"".join(f for f, k in zip(frames, keep) if k))
+    rows = decoder.feed(b"".join(f for f, k in zip(frames, keep, strict=False) if k))
     assert len(rows) == 45 and decoder.stats.dropped == 5
     np.testing.assert_allclose(rows[:, 0], np.flatnonzero(keep) / 100.0, atol=1e-6)
 
@@ -176,13 +182,14 @@ def test_injected_noise_is_accounted_for_byte_by_byte(protocol):
     rng = np.random.default_rng(21)
     noise, counted = known_noise(protocol, rng, bursts=len(frames))
     where = rng.random(len(frames)) < 0.3
-    data = b"".join((burst if w else b"") + f for f, burst, w in zip(frames, noise, where))
+    data = b"".join((burst if w else b"") + f
+                    for f, burst, w in zip(frames, noise, where, strict=True))
     decoder = make_decoder(protocol)
     rows = feed_in_chunks(decoder, data, seed=21)
     assert decoder.stats.frames == len(rows) == 200
     np.testing.assert_allclose(rows[:, 1:], expected[:, 1:], rtol=1e-6,
                                atol=resolution(decoder).max())
-    injected = sum(len(c) for c, w in zip(counted, where) if w)
+    injected = sum(len(c) for c, w in zip(counted, where, strict=False) if w)
     assert decoder.stats.skipped_bytes == injected
     if protocol != "binary-v1":
         assert decoder.stats.malformed == where.sum()

@@ -202,7 +202,7 @@ def test_version_is_defined_in_one_place():
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
     assert "version" in pyproject["project"]["dynamic"]
     assert pyproject["tool"]["hatch"]["version"]["path"] == "magcal/__init__.py"
-    literal = re.compile(r"""["']%s["']""" % re.escape(magcal.__version__))
+    literal = re.compile(rf"""["']{re.escape(magcal.__version__)}["']""")
     sources = [path for folder in ("magcal", "app", "packaging")
                for path in (ROOT / folder).rglob("*")
                if path.suffix in {".py", ".spec", ".sh", ".desktop", ".json"}]

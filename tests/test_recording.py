@@ -6,7 +6,8 @@ import pytest
 from magcal.errors import InputError
 from magcal.recording import Recording, load_recording
 
-HEADER = "time_s,gyr_x_rad_s,gyr_y_rad_s,gyr_z_rad_s,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2,mag_x,mag_y,mag_z"
+HEADER = ("time_s,gyr_x_rad_s,gyr_y_rad_s,gyr_z_rad_s,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2,"
+          "mag_x,mag_y,mag_z")
 
 
 def rows(n=20, dt=0.01):

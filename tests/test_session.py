@@ -165,7 +165,8 @@ def test_profile_set_writes_good_units_and_lists_the_refused(paper_csv, poor_csv
     entries = {e["recording"]: e for e in doc["profiles"]}
     assert entries["cal.csv"]["profile"] == "cal.json" and entries["cal.csv"]["refused"] is None
     assert json.loads((out / "cal.json").read_text())["sensor"]["unit_id"] == "IMU-07"
-    assert entries["still.csv"]["profile"] is None and "hardly moved" in entries["still.csv"]["refused"]
+    still_entry = entries["still.csv"]
+    assert still_entry["profile"] is None and "hardly moved" in still_entry["refused"]
     assert entries["still.csv"]["unit_id"] == "IMU-09"
     assert entries["poor.csv"]["verdict"] == "fail" and not (out / "poor.json").exists()
     assert {"unit_id", "segment", "method", "recording", "profile", "verdict",

@@ -98,7 +98,7 @@ def test_euler_reference_gives_the_same_table(simulated, report):
     euler_only.ref_quat = None
     other = validation_table(euler_only, {"truth": calibration})
     assert other.reference == "ref Euler"
-    for a, b in zip(report.rows, other.rows):
+    for a, b in zip(report.rows, other.rows, strict=False):
         assert a.heading_rmse_deg == pytest.approx(b.heading_rmse_deg, abs=1e-6)
         assert a.inclination_rmse_deg == pytest.approx(b.inclination_rmse_deg, abs=1e-6)
 

@@ -31,7 +31,8 @@ MIN_FIELD_THICKNESS = 0.05  # thinnest / widest spread of the raw readings (sqrt
 MAX_RELATIVE_SIGMA = 0.01
 MAX_ALIGNMENT_SIGMA_DEG = 1.0
 AXIS_NAMES = ("x", "y", "z")
-FIX_MOTION = "rotate the segment back and forth about all three axes (also tilt it forward and sideways)"
+FIX_MOTION = ("rotate the segment back and forth about all three axes (also tilt it forward "
+              "and sideways)")
 
 
 def excitation_summary(recording: Recording) -> dict:
@@ -39,8 +40,9 @@ def excitation_summary(recording: Recording) -> dict:
     dt = np.diff(recording.time)
     spread = rotation_axis_spread(recording)
     field = np.sqrt(np.clip(np.linalg.eigvalsh(np.cov(recording.mag.T)), 0.0, None))
-    return {"total_rotation_deg": float(np.degrees(np.sum(np.linalg.norm(recording.gyr[1:], axis=1) * dt))),
-            "rotation_axes_seen": int(np.sum(spread >= MIN_SECOND_AXIS_RATIO * spread[0])) if spread[0] > 0 else 0,
+    rotation = np.sum(np.linalg.norm(recording.gyr[1:], axis=1) * dt)
+    axes = int(np.sum(spread >= MIN_SECOND_AXIS_RATIO * spread[0])) if spread[0] > 0 else 0
+    return {"total_rotation_deg": float(np.degrees(rotation)), "rotation_axes_seen": axes,
             "field_thickness": float(field[0] / field[-1]) if field[-1] > 0 else 0.0}
 
 
@@ -56,7 +58,8 @@ def check_excitation(recording: Recording) -> dict:
         axis = _dominant_axis(recording.gyr)
         raise CalibrationRefused(
             f"rotation about one axis only (body {axis}): the {axis} offset and gain are "
-            "unobservable; also tilt the segment forward and sideways", cause="single-axis-rotation")
+            "unobservable; also tilt the segment forward and sideways",
+            cause="single-axis-rotation")
     if summary["field_thickness"] < MIN_FIELD_THICKNESS:
         axis = _normal_axis(recording.mag)
         raise CalibrationRefused(

@@ -80,17 +80,17 @@ class Calibration:
             out["time_offset_s"] = float(self.time_offset_s)
         return out
 
-    def copy(self) -> "Calibration":
+    def copy(self) -> Calibration:
         return copy.deepcopy(self)
 
     @classmethod
-    def from_dict(cls, calibration: dict, method: str = "unknown", **kw) -> "Calibration":
+    def from_dict(cls, calibration: dict, method: str = "unknown", **kw) -> Calibration:
         return cls(method, calibration["offset"], calibration["soft_iron"],
                    calibration.get("alignment", np.eye(3)),
                    gyro_bias_rad_s=calibration.get("gyro_bias_rad_s"),
                    time_offset_s=calibration.get("time_offset_s"), **kw)
 
     @classmethod
-    def identity(cls, offset=(0.0, 0.0, 0.0), scale: float = 1.0) -> "Calibration":
+    def identity(cls, offset=(0.0, 0.0, 0.0), scale: float = 1.0) -> Calibration:
         """No calibration: readings taken as they are (scaled to about unit field)."""
         return cls("none", offset, np.eye(3) * scale)

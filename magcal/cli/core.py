@@ -143,7 +143,7 @@ def _calibrate_set(args) -> int:
     overrides = tuple(_overrides(args).items())
     jobs = [UnitJob(path, folder / f"{stem}.json", args.method, args.init, args.sensor,
                     overrides, args.accept_poor)
-            for path, stem in zip(args.recordings, stems)]
+            for path, stem in zip(args.recordings, stems, strict=False)]
     doc = calibrate_set(jobs, set_path, workers=args.jobs)
     for entry in doc["profiles"]:
         unit = entry["unit_id"] or entry["recording"]
@@ -236,7 +236,7 @@ def run_demo(args) -> int:
           "degrees.\nNear theta = 0 only psi + phi is determined, hence their large sigmas.")
     print(table1_text(table1_rows(columns), labels))
     print("\nDirection error of the calibrated field over 2000 directions (deg):")
-    for method, result in session.results.items():
+    for result in session.results.values():
         if result.calibration is None:
             print(f"  {result.info.label:<10} refused: {result.refusal}")
             continue

@@ -183,7 +183,7 @@ def _record_many(args, sensor, unit_ids: list[str | None]) -> int:
     folder = _output_folder(args.output)
     names = RecordingNames(folder)
     units = []
-    for port, unit_id in zip(args.port, unit_ids):
+    for port, unit_id in zip(args.port, unit_ids, strict=False):
         acq = _acquisition(args, sensor, port)
         acq.record_identified(lambda info, p=port, u=unit_id: names.claim(u or info.get(
             "unit_id"), p), {"unit_id": unit_id} if unit_id else None)

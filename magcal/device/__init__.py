@@ -4,8 +4,15 @@ Qt-free; the GUI uses :class:`Acquisition` (or :meth:`Acquisition.simulated`) an
 touches serial ports itself.
 """
 
-from .acquisition import (AcquisitionStats, Acquisition, DeviceEvent, NominalClock, SampleBuffer,
-                          Samples, open_port)
+from .acquisition import (
+                          Acquisition,
+                          AcquisitionStats,
+                          DeviceEvent,
+                          NominalClock,
+                          SampleBuffer,
+                          Samples,
+                          open_port,
+)
 from .emulator import EmulatedUnit, SampleSource, default_transport, ptys_available
 from .protocols import PROTOCOLS, DecoderStats, make_decoder, make_encoder, sensor_for_protocol
 from .writer import RecordingWriter, meta_path_for

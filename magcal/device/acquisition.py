@@ -41,9 +41,9 @@ import os
 import queue
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import serial
@@ -107,7 +107,7 @@ class Samples:
     arrival: np.ndarray
 
     @classmethod
-    def from_table(cls, table: np.ndarray) -> "Samples":
+    def from_table(cls, table: np.ndarray) -> Samples:
         return cls(table[:, 0], table[:, 1:4], table[:, 4:7], table[:, 7:10], table[:, 10])
 
     def __len__(self) -> int:
@@ -214,7 +214,7 @@ class Acquisition:
 
     @classmethod
     def simulated(cls, protocol: str = "binary-v1", rate_hz: float | None = None,
-                  **unit_options) -> "Acquisition":
+                  **unit_options) -> Acquisition:
         """An acquisition from a new :class:`EmulatedUnit` (a real pty, or the loopback socket
         where ptys are missing, + pyserial) that starts
         streaming when :meth:`start` has opened its port; stopping the acquisition stops the
@@ -260,7 +260,7 @@ class Acquisition:
             self._thread.join(timeout)
         return not self.running
 
-    def __enter__(self) -> "Acquisition":
+    def __enter__(self) -> Acquisition:
         self.start()
         return self
 

@@ -243,7 +243,7 @@ class EmulatedUnit:
         return self.source.truth
 
     # -- life cycle -------------------------------------------------------------------------
-    def start(self, paused: bool = False) -> "EmulatedUnit":
+    def start(self, paused: bool = False) -> EmulatedUnit:
         """Open the port and start streaming (``paused``: only once :meth:`resume` is called,
         e.g. when a reader has opened the port, so that it sees the stream from sample 0)."""
         self.port = self._link.open()
@@ -273,7 +273,7 @@ class EmulatedUnit:
     def running(self) -> bool:
         return bool(self._thread and self._thread.is_alive())
 
-    def __enter__(self) -> "EmulatedUnit":
+    def __enter__(self) -> EmulatedUnit:
         return self.start() if not self._thread else self
 
     def __exit__(self, *exc) -> None:
@@ -314,7 +314,7 @@ class EmulatedUnit:
             self.stats.id_frames += 1
             self._next_id = elapsed + ID_INTERVAL_S
         for index, frame, (u_garbage, u_drop, u_bad) in zip(
-                range(first_index, first_index + len(frames)), frames, draws):
+                range(first_index, first_index + len(frames)), frames, draws, strict=False):
             if u_garbage < self.faults["garbage"]:
                 junk = self.encoder.garbage(self._rng)
                 out.append(junk)

@@ -371,7 +371,7 @@ class BinaryV1Encoder(Encoder):
         counts = np.clip(self._counts(gyr, acc, mag), *_I16)
         t_us = (np.rint(np.asarray(time_s) * 1e6).astype(np.int64) + self._t0_us) & 0xFFFFFFFF
         frames = []
-        for t, c in zip(np.atleast_1d(t_us).tolist(), counts.tolist()):
+        for t, c in zip(np.atleast_1d(t_us).tolist(), counts.tolist(), strict=False):
             body = _HEADER.pack(PAYLOAD_LEN, FRAME_TYPE, self.seq & 0xFFFF, t, *c)
             frames.append(SYNC + body + _CRC.pack(crc16_ccitt_false(body)))
             self.seq += 1
