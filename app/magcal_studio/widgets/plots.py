@@ -23,7 +23,7 @@ from .. import figures
 from .theme import AXIS_PENS, SERIES_COLOURS, align_left_axes, palette_colour
 
 PARAMETERS = (("sensitivity", "sensitivity G (raw per unit field)"), ("offset", "offset B (raw)"))
-LIVE_TITLES = ("sensitivity G", "offset B (raw)")  # the live plot is narrow: short titles
+LIVE_TITLES = ("sensitivity G", "offset B")  # the live plot is narrow: short titles
 ANGLES = figures.ANGLES
 LEGEND_ROW_PX = 22
 
@@ -117,6 +117,9 @@ class LiveEstimatePlot(_Stack):
         # a few points: no clipping, no thinning; a legend row names the axes
         super().__init__(LIVE_TITLES, legend_columns=3, parent=parent)
         self.plots[-1].setLabel("bottom", "motion time", units="s")
+        for plot in self.plots:
+            plot.setLabel("left", "change to latest", units="%")
+            plot.getAxis("left").enableAutoSIPrefix(False)
         self.curves = [[plot.plot(pen=pg.mkPen(AXIS_PENS[a], width=2), symbol="o",
                                   symbolSize=5, symbolPen=None, symbolBrush=AXIS_PENS[a])
                         for a in range(3)]
@@ -135,6 +138,8 @@ class LiveEstimatePlot(_Stack):
         for curves in self.curves:
             for curve in curves:
                 curve.setData([], [])
+        for plot, title in zip(self.plots, LIVE_TITLES, strict=True):
+            plot.setTitle(title)
         self.layout_widget.hide()  # no empty 0..1 axes before the first estimate
         self.waiting.show()
 
@@ -144,10 +149,17 @@ class LiveEstimatePlot(_Stack):
         self.time.append(elapsed_s)
         self.values["sensitivity"].append(calibration.sensitivity)
         self.values["offset"].append(calibration.offset)
-        for curves, (key, _) in zip(self.curves, PARAMETERS):
+        # Three axes hundreds of units apart make flat lines on one scale: each estimate is
+        # drawn as its change to the latest one (in %), which shows it settle; the latest
+        # values themselves are in the title.
+        for plot, curves, title, (key, _) in zip(self.plots, self.curves, LIVE_TITLES,
+                                                 PARAMETERS, strict=True):
             values = np.array(self.values[key])
+            latest = values[-1]
+            plot.setTitle(f"{title} = {' / '.join(f'{v:.1f}' for v in latest)}")
+            change = 100 * (values - latest) / np.where(np.abs(latest) > 0, np.abs(latest), 1)
             for axis, curve in enumerate(curves):
-                curve.setData(self.time, values[:, axis])
+                curve.setData(self.time, change[:, axis])
 
 
 def _swatch(colour, dashed: bool = False) -> QIcon:
