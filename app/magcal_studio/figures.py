@@ -85,6 +85,19 @@ def heading_error_deg(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray
     return out
 
 
+def _follow(wrapped: np.ndarray, estimate: np.ndarray, reference: np.ndarray,
+            reference_wrapped: np.ndarray) -> np.ndarray:
+    """The estimate as the (wrapped) reference plus its difference to it within +-180 deg:
+    it breaks where the reference does, not on its own at the window's edge."""
+    out = wrapped.copy()
+    for axis in WRAPPED:
+        follows = reference_wrapped[:, axis] + wrap_near(estimate[:, axis] - reference[:, axis],
+                                                         0.0)
+        valid = np.isfinite(follows)
+        out[valid, axis] = follows[valid]
+    return out
+
+
 def build(source: str, time: np.ndarray, euler: dict[str, np.ndarray]) -> PostureFigures:
     """Wrapped angles and heading errors for series ``euler`` (the reference, when there is
     one, named :data:`REFERENCE`)."""
@@ -94,13 +107,17 @@ def build(source: str, time: np.ndarray, euler: dict[str, np.ndarray]) -> Postur
     has_reference = bool(reference is not None and np.isfinite(reference).any())
     wrapped = {}
     for name, angles in euler.items():
-        # Estimates share the reference's world frame (heading offset removed): one window
-        # for all. Without a reference each has its own heading: each its own window.
+        # Without a reference each series has its own heading: each its own window.
         like = reference if has_reference else angles
         angles = np.array(angles, dtype=float)
         for axis in WRAPPED:
             angles[:, axis] = wrap_near(angles[:, axis], circular_mean_deg(like[:, axis]))
         wrapped[name] = angles
+    if has_reference:  # estimates drawn within half a turn of the reference, sample by sample
+        for name in wrapped:
+            if name != REFERENCE:
+                wrapped[name] = _follow(wrapped[name], euler[name], reference,
+                                        wrapped[REFERENCE])
     like = reference if has_reference else next(iter(euler.values()), np.zeros((0, 3)))
     centres = tuple(circular_mean_deg(like[:, axis]) if axis in WRAPPED else 0.0
                     for axis in range(3))

@@ -363,3 +363,16 @@ def test_replay_and_posture_cursor_follow_each_other(make_window, qtbot, recordi
     results.posture.set_shown([figures.REFERENCE, "fusion + method 2"])
     assert [b.name for b in results.orientation.bodies] == [figures.REFERENCE,
                                                             "fusion + method 2"]
+
+
+def test_an_estimate_near_the_window_edge_breaks_only_where_the_reference_does():
+    t = np.linspace(0, 30, 1500)
+    reference = _euler(0 * t, 0 * t, 30 + 170 * np.sin(t))     # up to 200 deg: near the edge
+    estimate = reference.copy()
+    estimate[:, 2] = reference[:, 2] + 15                      # beyond the edge at the peaks
+    data = figures.build("trial.csv", t, {figures.REFERENCE: reference, "fusion + x": estimate})
+    gaps = [np.isnan(figures.gaps_at_wraps(t, data.euler[name][:, 2])[1]).sum()
+            for name in (figures.REFERENCE, "fusion + x")]
+    assert gaps[1] == gaps[0]
+    np.testing.assert_allclose(data.euler["fusion + x"][:, 2] - data.euler[figures.REFERENCE][:, 2],
+                               15, atol=1e-9)
