@@ -268,3 +268,18 @@ def test_a_unit_that_says_it_is_another_one_is_named_on_its_card(make_set_window
     qtbot.waitUntil(lambda: "says it is SIM-0099" in card.title(), timeout=CONNECT_TIMEOUT_MS)
     assert card.title().startswith("SIM-0002: left thigh")
     assert window.live.cards[0].title() == "SIM-0001: pelvis"
+
+
+def test_live_buffer_keeps_every_sample_in_order_and_live_analysis_sees_at_most_50_hz():
+    from magcal.device import Samples
+    from magcal_studio.unit_set.buffer import COMPACT_BLOCKS, LiveBuffer, recording_of
+    buffer, rate, n = LiveBuffer(), 200.0, 7
+    for k in range(COMPACT_BLOCKS + 40):  # more blocks than kept apart: joined on the way
+        t = (np.arange(n) + k * n) / rate
+        buffer.append(Samples(t, np.ones((n, 3)), np.ones((n, 3)), np.ones((n, 3)), t))
+    full = recording_of(buffer.snapshot())
+    assert buffer.samples == len(full) == (COMPACT_BLOCKS + 40) * n
+    np.testing.assert_allclose(np.diff(full.time), 1 / rate)
+    live = recording_of(buffer.snapshot(), 50.0)
+    np.testing.assert_allclose(np.diff(live.time), 4 / rate)
+    assert len(buffer.snapshot()) < COMPACT_BLOCKS + 40

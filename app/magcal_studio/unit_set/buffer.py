@@ -40,9 +40,17 @@ def joined(blocks: list[Samples]) -> Samples:
                      for name in ("time", "gyr", "acc", "mag", "arrival")))
 
 
-def recording_of(blocks: list[Samples]) -> Recording:
-    """The blocks of a live buffer as one recording (in the worker, not the GUI thread)."""
+def recording_of(blocks: list[Samples], max_rate_hz: float | None = None) -> Recording:
+    """The blocks of a live buffer as one recording (in the worker, not the GUI thread);
+    with ``max_rate_hz``, every k-th sample only, so that the live analysis of many units
+    stays cheap as their recordings grow (rotation, coverage and readiness barely change)."""
     if not blocks:
         empty = np.zeros((0, 3))
         return Recording(np.zeros(0), empty, empty, empty)
-    return joined(blocks).to_recording()
+    samples = joined(blocks)
+    if max_rate_hz and len(samples) > 2:
+        period = float(np.median(np.diff(samples.time[-200:])))
+        step = max(1, round(1.0 / (period * max_rate_hz))) if period > 0 else 1
+        samples = Samples(*(getattr(samples, name)[::step]
+                            for name in ("time", "gyr", "acc", "mag", "arrival")))
+    return samples.to_recording()

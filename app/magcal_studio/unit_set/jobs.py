@@ -14,14 +14,17 @@ from magcal.session import Session
 from .. import tasks
 from .buffer import recording_of
 
+#: The live analysis of a set looks at this rate at most (the final compute at the full rate).
+LIVE_RATE_HZ = 50.0
+
 
 def live_guidance(blocks: list[Samples], segment: str, calibration: Calibration | None,
                   progress, cancelled) -> Guidance:
-    return assess(recording_of(blocks), segment, calibration)
+    return assess(recording_of(blocks, LIVE_RATE_HZ), segment, calibration)
 
 
 def live_method1(blocks: list[Samples], progress, cancelled) -> Calibration | None:
-    return tasks.live_method1(recording_of(blocks), progress, cancelled)
+    return tasks.live_method1(recording_of(blocks, LIVE_RATE_HZ), progress, cancelled)
 
 
 def compute_unit(path: str | Path, overrides: dict, progress, cancelled) -> tasks.SessionResult:
