@@ -185,7 +185,10 @@ def snapshot_image(data: figs.PostureFigures) -> QImage:
     from .widgets.theme import SERIES_COLOURS
     sample = len(data.time) // 2
     rotations = data.rotations(sample)
-    names = sorted(rotations, key=lambda n: n != figs.REFERENCE)
+    # The fusion estimates only (gyro integration drifts off the picture); the reference
+    # shaded when there is one.
+    names = [n for n in rotations if n == figs.REFERENCE or n.startswith("fusion")]
+    names.sort(key=lambda n: n != figs.REFERENCE)
     bodies = [Body(n, rotations[n], "" if n == figs.REFERENCE else
                    SERIES_COLOURS[data.estimators.index(n) % len(SERIES_COLOURS)])
               for n in names[:6]]

@@ -65,7 +65,8 @@ def save_validation_plot(report: ValidationReport, path: str | Path) -> Path:
                               connect="finite")
             curve.setZValue(1 if reference else 0)  # the reference on top of the estimates
         if name in data.heading_error:
-            plots[3].plot(data.time, data.heading_error[name], pen=pen, connect="finite")
+            t, y = gaps_at_wraps(data.time, data.heading_error[name])  # no line at +-180
+            plots[3].plot(t, y, pen=pen, connect="finite")
     plots[-1].setLabel("bottom", "time", units="s")
     plots[2].setTitle("yaw (deg), constant heading offset to the reference removed")
     layout.show()  # lays the scene out (offscreen: nothing appears)

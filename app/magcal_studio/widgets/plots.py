@@ -256,8 +256,8 @@ class PosturePlot(QWidget):
                     else figures.gaps_at_wraps(time, angles[:, axis]))
             curves.append(plot.plot(t, y, pen=pen, connect="finite"))
         if name in self.figures.heading_error:
-            curves.append(self.plots[3].plot(time, self.figures.heading_error[name], pen=pen,
-                                              connect="finite"))
+            t, y = figures.gaps_at_wraps(time, self.figures.heading_error[name])  # at +-180
+            curves.append(self.plots[3].plot(t, y, pen=pen, connect="finite"))
         for curve in curves if reference else ():
             curve.setZValue(1)  # the reference stays visible on top of the estimates
         self.curves[name] = curves
