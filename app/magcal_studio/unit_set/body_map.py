@@ -74,7 +74,8 @@ class BodyMap(SegmentPicture):
         painter = QPainter(self)
         painter.setRenderHint(QPainter.RenderHint.Antialiasing)
         size, _ = self._frame()
-        body = palette_colour(QPalette.ColorRole.Mid)
+        body = palette_colour(QPalette.ColorRole.Text)  # as SegmentPicture: Mid is near-black
+        body.setAlpha(110)                               # on dark palettes
         text = palette_colour(QPalette.ColorRole.Text)
         accent = palette_colour(QPalette.ColorRole.Highlight)
         labels = []
