@@ -30,7 +30,7 @@ def _skew(v):
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[:, ::1](f8[::1])")
 def exp_so3(r):
     """Rotation matrix of rotation vector ``r`` (Rodrigues)."""
     angle = np.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2)
@@ -41,7 +41,7 @@ def exp_so3(r):
             + (1.0 - np.cos(angle)) / angle ** 2 * (k @ k))
 
 
-@njit(cache=True)
+@njit(cache=True, aot="f8[::1](f8[:, ::1])")
 def log_so3(rot):
     """Rotation vector of a rotation matrix (angles well below pi)."""
     c = min(1.0, max(-1.0, (np.trace(rot) - 1.0) / 2.0))
@@ -52,7 +52,11 @@ def log_so3(rot):
     return v * angle / (2.0 * np.sin(angle))
 
 
-@njit(cache=True, nogil=True)  # nogil: a GUI worker thread leaves the event loop free
+# nogil: a GUI worker thread leaves the event loop free
+@njit(cache=True, nogil=True, aot=(
+    "Tuple((f8[::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8, i8, f8[::1], i8, i8))"
+    "(f8[:, ::1], f8[:, ::1], f8[::1], f8[::1], f8[:, ::1], f8[:, ::1], f8, f8[::1], f8, f8,"
+    " b1, i8, f8[::1])"))
 def ekf_pass(gyr, mag, dt, x0, p0, alignment0, q_field, r_mag, r_norm, gate_nis,
              exact_propagation, history_stride, gain_floor):
     """Run the filter once over all samples.

@@ -39,7 +39,9 @@ def _lag_rate(gyr, dt, k, bg, tau):
     return rate, rate - 0.5 * tau * slope
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, aot=(
+    "Tuple((f8[::1], f8[:, ::1], i8, i8, i8))"
+    "(f8[:, ::1], f8[:, ::1], f8[::1], b1[::1], f8[::1], f8[:, ::1], f8, f8, f8[::1], f8, f8)"))
 def filter_pass(gyr, mag, dt, use, x0, p0, gyro_var, bias_walk_var, r_mag, r_norm, gate_nis):
     """Samples with ``use[k]`` false are predicted through, not measured.
 
@@ -103,7 +105,11 @@ def filter_pass(gyr, mag, dt, use, x0, p0, gyro_var, bias_walk_var, r_mag, r_nor
     return x, p, n_gated, OK, n
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, aot=(
+    "Tuple((f8[:, ::1], f8[:, ::1], f8[::1], f8[:, :, ::1], f8[:, :, ::1], f8[:, ::1],"
+    " f8[:, ::1]))"
+    "(f8[:, ::1], f8[:, ::1], f8[::1], f8[::1], f8[::1], i8[::1], f8[::1], f8[:, :],"
+    " f8[:, :, ::1], f8[:, ::1], f8[::1])"))
 def batch_normal_equations(gyr, mag, dt, weight, inv_sigma, window_start, params, centres,
                            bases, directions, gyro_var):
     """Residuals and normal-equation blocks of the batch problem at ``params``.

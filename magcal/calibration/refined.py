@@ -46,9 +46,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.linalg import polar
-from scipy.ndimage import binary_dilation
-from scipy.spatial.transform import Rotation
 
 from ..errors import CalibrationRefused
 from ..recording import Recording
@@ -231,6 +228,8 @@ def _batch_stage(gyr, mag, dt, room, global0, mag_noise, gyro_noise, settings, w
     params = np.concatenate([global0, np.zeros(2 * problem.n_windows)])
     weight = room.astype(float)
     gate = chi2_quantile(settings.outlier_probability, 3)
+    from scipy.ndimage import binary_dilation  # here: imported only when this method runs
+
     margin = max(1, int(round(settings.outlier_margin_s / np.median(dt[1:]))))
     total_iterations = 0
     for _ in range(settings.max_outlier_rounds):
@@ -264,6 +263,8 @@ def _covariance(blocks, variance: float) -> np.ndarray:
 
 def split_correction(kmat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``K = S A^T`` with ``S`` symmetric positive definite and ``A`` a rotation."""
+    from scipy.linalg import polar
+
     unitary, soft_iron = polar(kmat, side="left")
     if np.linalg.det(unitary) < 0:
         raise CalibrationRefused(
@@ -274,6 +275,8 @@ def split_correction(kmat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _profile_uncertainty(params: np.ndarray, cov: np.ndarray) -> dict:
     """1-sigma of S, A (rotation vector), b, gyro bias and lag, by linear propagation."""
+    from scipy.spatial.transform import Rotation
+
     kmat = params[:9].reshape(3, 3)
     soft_iron, alignment = split_correction(kmat)
     eps = 1e-7 * np.abs(kmat).max()
