@@ -84,10 +84,11 @@ def aot_reason() -> str:
     return _load_aot()[1]
 
 
-def source_digest() -> int:
-    """Digest of the kernel sources, as the signed 64-bit integer compiled into the module."""
+def source_digest(root: Path | None = None) -> int:
+    """Digest of the kernel sources (under ``root``, default this package), as the signed
+    64-bit integer compiled into the module."""
     sha = hashlib.sha256()
-    root = Path(__file__).resolve().parent
+    root = Path(__file__).resolve().parent if root is None else Path(root)
     for name in KERNEL_SOURCES:
         sha.update(name.encode() + b"\0" + (root / name).read_bytes())
     return int.from_bytes(sha.digest()[:8], "little", signed=True)
