@@ -13,6 +13,14 @@ version="$(python -c 'import magcal; print(magcal.__version__)')"
 bundle=dist/magcal-studio
 archive="dist/magcal-studio-${version}-$(uname -s | tr '[:upper:]' '[:lower:]')-$(uname -m).tar.gz"
 
+# The filter kernels compiled ahead of time (the install usually did it; rebuilt when missing or
+# stale). Without a C compiler the bundle runs on numba's JIT, compiling at first use.
+kernels() { python -c 'from magcal import _jit; import magcal.calibration; print(_jit.backend())'; }
+if [ "$(kernels)" != aot ]; then
+  python -m magcal.calibration._aot_build || echo "build.sh: no ahead-of-time kernels (numba's JIT instead)" >&2
+fi
+echo "kernels    $(kernels)"
+
 start=$SECONDS
 python -m PyInstaller --noconfirm --clean --log-level WARN \
   --distpath dist --workpath build/pyinstaller packaging/magcal-studio.spec

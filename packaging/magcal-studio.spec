@@ -13,6 +13,7 @@ Build with ``bash packaging/build.sh`` (Linux), or on any platform
 the bundle; PyInstaller provides ``SPECPATH``, ``workpath`` and the build classes.
 """
 
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -33,6 +34,11 @@ DATAS = [(str(ROOT / "resources"), "magcal/_resources")]
 # user's cache folder.
 NUMBA_SOURCES = {"magcal.calibration": "py"}
 RUNTIME_HOOKS = [str(PACKAGING / "rthook_numba_cache.py")]
+# The filter kernels compiled ahead of time (build.sh builds them first), imported by name at
+# run time, so named here; magcal falls back to numba's JIT when they are missing. Their
+# digest is checked against the kernel sources shipped as .py above.
+AOT_KERNELS = "magcal.calibration._kernels_aot"
+HIDDEN_IMPORTS = [AOT_KERNELS] if importlib.util.find_spec(AOT_KERNELS) else []
 
 # Qt modules the app does not use (it needs QtCore, QtGui, QtWidgets, QtSvg for pyqtgraph's
 # SVG export, QtOpenGL/QtOpenGLWidgets for pyqtgraph.opengl), and other GUI stacks.
@@ -62,6 +68,7 @@ def analysis(script: str, excludes: list) -> Analysis:
         pathex=[str(ROOT), str(ROOT / "app")],
         datas=DATAS,
         runtime_hooks=RUNTIME_HOOKS,
+        hiddenimports=HIDDEN_IMPORTS,
         excludes=UNUSED_PYTHON + excludes,
         module_collection_mode=NUMBA_SOURCES,
     )

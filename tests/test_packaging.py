@@ -233,3 +233,11 @@ def test_build_script_builds_and_smoke_tests_the_bundle():
     assert done.returncode == 0, done.stderr[-3000:]
     assert "nothing written into the bundle" in done.stdout
     assert list((ROOT / "dist").glob(f"magcal-studio-{magcal.__version__}-*.tar.gz"))
+
+
+def test_ahead_of_time_kernels_are_bundled_when_built(spec):
+    """The kernels' extension module is imported by name: each executable names it when it
+    was built (build.sh builds it), so that the bundle does not compile at first use."""
+    built = importlib.util.find_spec("magcal.calibration._kernels_aot") is not None
+    for analysis in spec.Analysis:
+        assert ("magcal.calibration._kernels_aot" in analysis.kwargs["hiddenimports"]) == built
