@@ -271,7 +271,13 @@ def headless_report(out: str | Path, recording: str | Path,
     result = tasks.compute_session(recording, _no_progress, _no_progress)
     validation = (tasks.validate_recording(validate, result.session, _no_progress,
                                            _no_progress) if validate else None)
-    profiles = [write_profile(result.session.profile(method),
-                              out.with_name(f"{out.stem}-{cal.method}.json"))
-                for method, cal in result.calibrations.items()]
-    return write_report(out, ReportInputs(result, validation, profiles=profiles))
+    profiles = []
+    try:
+        for method, cal in result.calibrations.items():
+            profiles.append(write_profile(result.session.profile(method),
+                                          out.with_name(f"{out.stem}-{cal.method}.json")))
+        return write_report(out, ReportInputs(result, validation, profiles=profiles))
+    except BaseException:
+        for path in profiles:  # a report that failed leaves no profiles behind either
+            path.unlink(missing_ok=True)
+        raise
