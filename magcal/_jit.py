@@ -7,9 +7,9 @@ signature syntax); those are compiled ahead of time, at install, into one extens
 run time :func:`njit` hands out that module's function when the module imports and was built
 from the kernel sources as they are now (a digest of their files, stored in the module);
 ``import numba`` then never happens. Otherwise (no compiler at install, a kernel edited since,
-``MAGCAL_KERNELS=jit``) it is numba's JIT as before:
+``MAGCAL_KERNELS=jit``) it is numba's JIT.
 
-Kernels are cached on disk by numba: compiled once per install (seconds to tens of seconds),
+JIT kernels are cached on disk by numba: compiled once per install (seconds to tens of seconds),
 afterwards loaded from the cache (a few hundredths of a second). The compile is announced
 once per process, just before numba starts it; a cache load is silent. The library itself
 prints nothing: a front end names where the notice goes (the CLI: one line on stderr).

@@ -37,25 +37,28 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=PACKAGE_DIR,
                         help="folder for the extension module (default: beside this file)")
+    parser.add_argument("--cpu", default="",
+                        help="LLVM target CPU, e.g. host (default: the platform's baseline, "
+                             "so that the module runs on any machine of this platform)")
     args = parser.parse_args(argv)
     if __package__:  # imported as magcal.calibration._aot_build: build in a clean interpreter
-        return run_build(args.out)
+        return run_build(args.out, cpu=args.cpu)
     os.environ["MAGCAL_KERNELS"] = "jit"  # this interpreter: the kernels from numba's JIT
     started = time.perf_counter()
-    path = build(args.out)
+    path = build(args.out, cpu=args.cpu)
     print(f"built {path.name} in {time.perf_counter() - started:.0f} s")
     return 0
 
 
-def run_build(out: Path, **run_options) -> int:
+def run_build(out: Path, cpu: str = "", **run_options) -> int:
     """Build in a fresh interpreter (JIT kernels, no package imports); its exit status."""
     env = {**os.environ, "MAGCAL_KERNELS": "jit",
            "NUMBA_CACHE_DIR": tempfile.mkdtemp(prefix="magcal-aot-cache-")}
-    return subprocess.run([sys.executable, str(Path(__file__).resolve()), "--out", str(out)],
-                          env=env, **run_options).returncode
+    return subprocess.run([sys.executable, str(Path(__file__).resolve()), "--out", str(out),
+                           "--cpu", cpu], env=env, **run_options).returncode
 
 
-def build(out: Path) -> Path:
+def build(out: Path, cpu: str = "") -> Path:
     """Compile the exported kernels into ``out``; returns the module's path."""
     kernels = _import_kernels()
     from numba.pycc import CC, compiler
@@ -64,6 +67,7 @@ def build(out: Path) -> Path:
 
     cc = CC(MODULE_NAME, source_module=kernels)
     cc.verbose = False
+    cc.target_cpu = cpu
     for func, signature in _jit.AOT_KERNELS.values():
         cc.export(func.__name__, signature)(func)
     digest = _jit.source_digest()
