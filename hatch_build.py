@@ -13,6 +13,7 @@ that fails (no compiler), one warning, and the package runs on numba's JIT as be
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -34,6 +35,7 @@ class AotKernelsHook(BuildHookInterface):
         root = Path(self.root)
         editable = version == "editable"
         out = root / PACKAGE_PATH if editable else Path(tempfile.mkdtemp(prefix="magcal-aot-"))
+        self._staging = None if editable else out
         started = time.perf_counter()
         built = self._build(root, out)
         if built is None:
@@ -45,11 +47,15 @@ class AotKernelsHook(BuildHookInterface):
         build_data["pure_python"] = False
         build_data["infer_tag"] = True
 
+    def finalize(self, version: str, build_data: dict, artifact_path: str) -> None:
+        if getattr(self, "_staging", None) is not None:  # the wheel holds its copy now
+            shutil.rmtree(self._staging, ignore_errors=True)
+
     def _build(self, root: Path, out: Path) -> Path | None:
-        env = {**os.environ, "MAGCAL_KERNELS": "jit",
-               "NUMBA_CACHE_DIR": tempfile.mkdtemp(prefix="magcal-aot-cache-")}
-        done = subprocess.run([sys.executable, str(root / BUILD_SCRIPT), "--out", str(out)],
-                              cwd=root, env=env, capture_output=True, text=True)
+        with tempfile.TemporaryDirectory(prefix="magcal-aot-cache-") as cache:
+            env = {**os.environ, "MAGCAL_KERNELS": "jit", "NUMBA_CACHE_DIR": cache}
+            done = subprocess.run([sys.executable, str(root / BUILD_SCRIPT), "--out", str(out)],
+                                  cwd=root, env=env, capture_output=True, text=True)
         built = sorted(out.glob("_kernels_aot.*"))
         if done.returncode != 0 or not built:
             last = (done.stderr.strip().splitlines() or ["no output"])[-1]

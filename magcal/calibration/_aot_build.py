@@ -52,10 +52,10 @@ def main(argv: list[str] | None = None) -> int:
 
 def run_build(out: Path, cpu: str = "", **run_options) -> int:
     """Build in a fresh interpreter (JIT kernels, no package imports); its exit status."""
-    env = {**os.environ, "MAGCAL_KERNELS": "jit",
-           "NUMBA_CACHE_DIR": tempfile.mkdtemp(prefix="magcal-aot-cache-")}
-    return subprocess.run([sys.executable, str(Path(__file__).resolve()), "--out", str(out),
-                           "--cpu", cpu], env=env, **run_options).returncode
+    with tempfile.TemporaryDirectory(prefix="magcal-aot-cache-") as cache:
+        env = {**os.environ, "MAGCAL_KERNELS": "jit", "NUMBA_CACHE_DIR": cache}
+        return subprocess.run([sys.executable, str(Path(__file__).resolve()), "--out",
+                               str(out), "--cpu", cpu], env=env, **run_options).returncode
 
 
 def build(out: Path, cpu: str = "") -> Path:
