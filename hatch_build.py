@@ -59,8 +59,8 @@ class AotKernelsHook(BuildHookInterface):
         built = sorted(out.glob("_kernels_aot.*"))
         if done.returncode != 0 or not built:
             last = (done.stderr.strip().splitlines() or ["no output"])[-1]
-            self.app.display_warning(
-                "magcal: the filter kernels could not be compiled ahead of time "
-                f"({last}); magcal will compile them with numba at first use instead")
+            if not last.startswith("magcal:"):  # not the build's own one-line reason
+                last = f"magcal: the filter kernels could not be compiled ahead of time ({last})"
+            self.app.display_warning(f"{last}; numba will compile them at first use instead")
             return None
         return built[0]

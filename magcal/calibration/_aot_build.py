@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -31,6 +32,7 @@ from pathlib import Path
 PACKAGE_DIR = Path(__file__).resolve().parent  # magcal/calibration
 ROOT = PACKAGE_DIR.parent.parent
 MODULE_NAME = "_kernels_aot"
+FAILED = "magcal: the filter kernels could not be compiled ahead of time"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,7 +47,12 @@ def main(argv: list[str] | None = None) -> int:
         return run_build(args.out, cpu=args.cpu)
     os.environ["MAGCAL_KERNELS"] = "jit"  # this interpreter: the kernels from numba's JIT
     started = time.perf_counter()
-    path = build(args.out, cpu=args.cpu)
+    try:
+        path = build(args.out, cpu=args.cpu)
+    except Exception as exc:  # one line for the install's warning (no compiler, ...)
+        first = re.split(r"(?<=\.)\s", str(exc).strip(), maxsplit=1)[0]
+        print(f"{FAILED}: {type(exc).__name__}: {first}", file=sys.stderr)
+        return 1
     print(f"built {path.name} in {time.perf_counter() - started:.0f} s")
     return 0
 
