@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
-import numpy as np
 from PySide6.QtCore import QMarginsF, Qt, QUrl
 from PySide6.QtGui import QImage, QPageLayout, QPageSize, QPdfWriter, QTextDocument
 
@@ -31,9 +30,6 @@ from . import tasks
 PDF_DPI = 300
 FIGURE_SIZE = (1100, 1000)
 SNAPSHOT_SIZE = (700, 560)
-TABLE1 = [("sensitivity", i, f"G{a}", "") for i, a in enumerate("xyz")] + \
-    [("offset", i, f"B{a}", "raw") for i, a in enumerate("xyz")] + \
-    [("alignment_zyz_deg", i, s, "deg") for i, s in enumerate(("\u03c8", "\u03b8", "\u03c6"))]
 
 
 @dataclass
@@ -45,7 +41,7 @@ class ReportInputs:
 
 
 # -- pieces of text -------------------------------------------------------------------------
-def _table(header: list[str] | None, rows: list[list[str]], first_left: bool = True) -> str:
+def table_html(header: list[str] | None, rows: list[list[str]], first_left: bool = True) -> str:
     """An HTML table (no header row when ``header`` is None)."""
     head = "".join(f"<th>{html.escape(h)}</th>" for h in header or [])
     body = "".join(
@@ -57,25 +53,15 @@ def _table(header: list[str] | None, rows: list[list[str]], first_left: bool = T
             f"{body}</table>")
 
 
-def _value(value: float, sigma: float | None) -> str:
-    if sigma is None or not np.isfinite(sigma) or sigma <= 0:
-        return f"{value:.5g}"
-    decimals = int(np.clip(1 - np.floor(np.log10(sigma)), 0, 6))
-    return f"{value:.{decimals}f} \u00b1 {sigma:.{decimals}f}"
-
-
 def table1_html(result: tasks.SessionResult) -> str:
-    header = ["parameter"] + [tasks.method_label(m) for m in result.calibrations]
+    """The session's Table 1 (the rows and precision the results page and the CLI show)."""
+    methods = list(result.calibrations)
+    header = ["parameter"] + [tasks.method_label(m) for m in methods]
     rows = []
-    for key, index, symbol, unit in TABLE1:
-        row = [f"{symbol} ({unit})" if unit else symbol]
-        for cal in result.calibrations.values():
-            fixed = key == "alignment_zyz_deg" and not getattr(cal, "estimates_alignment", True)
-            sigma = cal.uncertainty.get(key)
-            row.append("-" if fixed else _value(float(np.asarray(getattr(cal, key))[index]),
-                                                None if sigma is None else float(sigma[index])))
-        rows.append(row)
-    return _table(header, rows)
+    for parameter in result.session.table1():
+        texts = parameter.texts()
+        rows.append([f"{parameter.symbol} ({parameter.unit})"] + [texts[m] for m in methods])
+    return table_html(header, rows)
 
 
 def verdicts_html(result: tasks.SessionResult) -> str:
@@ -88,7 +74,7 @@ def verdicts_html(result: tasks.SessionResult) -> str:
                          check.get("message", "")])
     rows += [[tasks.method_label(m), "refused", "fail", reason]
              for m, reason in result.refusals.items()]
-    return _table(["method", "check", "verdict", "why"], rows)
+    return table_html(["method", "check", "verdict", "why"], rows)
 
 
 def motion_html(result: tasks.SessionResult) -> str:
@@ -103,7 +89,7 @@ def motion_html(result: tasks.SessionResult) -> str:
     for check in quality.get("checks", []):
         if "field directions" in check.get("name", ""):
             rows.append([check["name"], check.get("message", "")])
-    return _table(None, rows)
+    return table_html(None, rows)
 
 
 def validation_html(report) -> str:
@@ -113,13 +99,13 @@ def validation_html(report) -> str:
              f"{report.moving_samples} moving samples scored, reference "
              f"{html.escape(report.reference or 'none')}.</p>"]
     if report.rows:
-        parts.append(_table(["estimator", "heading RMSE (deg)", "inclination RMSE (deg)",
+        parts.append(table_html(["estimator", "heading RMSE (deg)", "inclination RMSE (deg)",
                              "offset (deg)"],
                             [[r.name, f"{r.heading_rmse_deg:.2f}",
                               f"{r.inclination_rmse_deg:.2f}", f"{r.heading_offset_deg:.1f}"]
                              for r in report.rows]))
     parts.append("<p><b>Reference-free consistency</b></p>")
-    parts.append(_table(["magnetometer input", "|m| spread (%)", "dip mean (deg)",
+    parts.append(table_html(["magnetometer input", "|m| spread (%)", "dip mean (deg)",
                          "dip spread (deg)", "still samples"],
                         [[c.name, f"{c.field_norm_spread_pct:.2f}", f"{c.dip_mean_deg:.2f}",
                           f"{c.dip_spread_deg:.2f}", str(c.still_samples)]
@@ -133,7 +119,7 @@ def profiles_html(paths: list[Path]) -> str:
         return "<p>No profile saved in this session yet.</p>"
     folders = sorted({str(Path(p).parent) for p in paths})
     where = f"<p>In {html.escape(', '.join(folders))}:</p>"
-    return where + _table(["profile file", "sha256"],
+    return where + table_html(["profile file", "sha256"],
                           [[Path(p).name, sha256_of(p) if Path(p).exists() else "(missing)"]
                            for p in paths])
 
@@ -146,7 +132,7 @@ def details_html(inputs: ReportInputs) -> str:
     rows = [[k.replace("_", " "), str(v)] for k, v in details.items()]
     rows.append(["software", f"magcal {magcal.__version__}"])
     rows.append(["report written", datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")])
-    return _table(None, rows)
+    return table_html(None, rows)
 
 
 # -- pictures -------------------------------------------------------------------------------

@@ -20,7 +20,9 @@ VERDICTS = ("pass", "warn", "fail")
 #: cannot point everywhere (the paper's motion leaves ~60 % of the regions empty).
 COVERAGE_GOOD, COVERAGE_POOR = 25.0, 12.5
 ROTATION_GOOD_DEG, ROTATION_POOR_DEG = 360.0, 90.0  # about the least-rotated body axis
-DURATION_GOOD_S, DURATION_POOR_S = 20.0, 10.0
+#: A short motion alone never fails: what it leaves undetermined shows in the uncertainty,
+#: coverage and rotation checks.
+DURATION_GOOD_S, DURATION_POOR_S = 20.0, 0.0
 RESIDUAL_GOOD, RESIDUAL_POOR = 2.0, 5.0              # % of the field
 SIGMA_GOOD, SIGMA_POOR = 0.2, 1.0                     # worst 1-sigma, % of the field
 ALIGNMENT_SIGMA_GOOD_DEG, ALIGNMENT_SIGMA_POOR_DEG = 0.2, 1.0
@@ -91,7 +93,7 @@ def _rotation(q: dict) -> Check:
 
 def _duration(q: dict) -> Check:
     return _grade("duration", q["duration_s"], DURATION_GOOD_S, DURATION_POOR_S, True,
-                  f"{q['duration_s']:.0f} s", f"move for {DURATION_GOOD_S:.0f} s or more")
+                  f"{q['duration_s']:.0f} s", f"short: move for {DURATION_GOOD_S:.0f} s or more")
 
 
 def _residual(q: dict) -> Check:

@@ -65,6 +65,9 @@ def register(commands) -> None:
     emulate.add_argument("--rate", type=float, help="samples per second (default: the sensor's)")
     emulate.add_argument("--link", type=Path, help="also make a symlink to the port here")
     emulate.add_argument("--seconds", type=float, help="stream this long, then close the port")
+    emulate.add_argument("--time-scale", type=float, default=1.0, metavar="K",
+                         help="play the simulated motion K times faster (the unit's clock "
+                              "still counts the nominal rate; --seconds stays wall-clock)")
     emulate.add_argument("--garbage", type=float, default=0.0,
                          help="fraction of frames preceded by line noise")
     emulate.add_argument("--drop", type=float, default=0.0, help="fraction of frames not sent")
@@ -405,7 +408,7 @@ def _emulated_units(args) -> list[EmulatedUnit]:
             args.protocol, args.rate, sensor, seconds=args.seconds, garbage=args.garbage,
             drop=args.drop, bad_crc=args.bad_crc, unplug_after=args.unplug_after,
             seed=args.seed + k, link=link, unit_id=unit_id, transport=args.transport,
-            tcp_port=tcp_port))
+            tcp_port=tcp_port, time_scale=args.time_scale))
     return units
 
 

@@ -225,7 +225,7 @@ PICTURES = ["connect", "session", "still", "motion", "compute", "results-table1"
 def _drive(tmp_path, size: str, platform: str, theme: str = "both"):
     folder = tmp_path / "shots"
     done = _run_studio(["--self-test", "--screenshots", str(folder), "--theme", theme,
-                        "--window-size", size, "--time-scale", "5"], tmp_path,
+                        "--window-size", size, "--time-scale", "10"], tmp_path,
                        QT_QPA_PLATFORM=platform)
     themes = ("light", "dark") if theme == "both" else (theme,)
     summaries = {}
@@ -244,8 +244,7 @@ def _check_drive(done, themes, summaries, expect_gl: bool):
         assert summary["opengl"] == expect_gl
         assert not [p for p in summary["problems"] if "blank" in p or "failed" in p
                     or "timed out" in p]
-        wizard = [p for p in summary["problems"] if not p.startswith(("library", "results"))]
-        assert not wizard, wizard  # no wizard page clipped or wider than the window
+        assert not summary["problems"], summary["problems"]  # nothing clipped or too wide
 
 
 @pytest.mark.parametrize(("size", "theme"), [("1280x800", "both"), ("1366x700", "dark")])
@@ -259,15 +258,6 @@ def test_screenshots_of_every_page_with_opengl(tmp_path):
     if not os.environ.get("DISPLAY") or not gl_available():
         pytest.skip("no OpenGL here: run under Xvfb")
     _check_drive(*_drive(tmp_path, "1280x800", "xcb"), expect_gl=True)
-
-
-@pytest.mark.xfail(strict=True, reason="the results page's export bar needs 907 px: with the "
-                   "step list and the library dock the window grows past 1280 px, and the "
-                   "method box is squeezed below its text")
-def test_results_and_library_keep_the_window_width(tmp_path):
-    done, _, summaries = _drive(tmp_path, "1280x800", "offscreen", "light")
-    problems = [p for _, s in summaries.values() for p in s["problems"]]
-    assert done.returncode == 0 and not problems, problems
 
 
 def test_save_report_from_the_results_page_lists_the_saved_profiles(make_window, qtbot,

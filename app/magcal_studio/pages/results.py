@@ -7,15 +7,28 @@ from pathlib import Path
 
 import numpy as np
 from PySide6.QtCore import Qt, QTimer, Signal
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QHBoxLayout, QHeaderView,
-                               QLabel, QMessageBox, QPushButton, QSlider, QTableWidget,
-                               QTableWidgetItem, QTabWidget, QTreeWidget, QTreeWidgetItem,
-                               QVBoxLayout, QWidget)
-
-from magcal.errors import InputError
-from magcal.profile import write_profile
+from PySide6.QtWidgets import (
+    QCheckBox,
+    QComboBox,
+    QFileDialog,
+    QHBoxLayout,
+    QHeaderView,
+    QLabel,
+    QMessageBox,
+    QPushButton,
+    QSlider,
+    QTableWidget,
+    QTableWidgetItem,
+    QTabWidget,
+    QTreeWidget,
+    QTreeWidgetItem,
+    QVBoxLayout,
+    QWidget,
+)
 
 from magcal import library
+from magcal.errors import InputError
+from magcal.profile import write_profile
 
 from .. import tasks
 from ..figures import PostureFigures, build, from_report
@@ -97,26 +110,34 @@ class ResultsPage(Page):
         self._replay = QTimer(self, interval=REPLAY_MS, timeout=self._next_frame)
         return tab
 
-    def _export_bar(self) -> QHBoxLayout:
-        self.method = QComboBox(toolTip="The method whose profile is saved")
+    def _export_bar(self) -> QVBoxLayout:
+        """Two rows: export (what, where, what happened), then validation."""
+        self.method = QComboBox(toolTip="The method whose profile is saved (the recommended "
+                                "one is preselected)")
         # Filled after the first show: grow with the method names, not stay empty-sized.
         self.method.setSizeAdjustPolicy(QComboBox.SizeAdjustPolicy.AdjustToContents)
         self.all_methods = QCheckBox("all methods")
-        self.save_button = QPushButton("&Save profile to library")
+        self.save_button = QPushButton("&Save to library")
         self.save_button.clicked.connect(lambda: self.save_profiles())
-        save_as = QPushButton("Save profile &as...")
+        save_as = QPushButton("Save &as...")
         save_as.clicked.connect(self._save_as_dialog)
         validate = QPushButton("&Validate on a second recording...")
         validate.clicked.connect(self.validate_requested)
         self.record_validation = QPushButton("Record a validation &motion")
         self.record_validation.clicked.connect(self.record_validation_requested)
-        self.saved_label = QLabel(wordWrap=True)
-        bar = QHBoxLayout()
-        for widget in (QLabel("Export"), self.method, self.all_methods, self.save_button,
-                       save_as, validate, self.record_validation):
-            bar.addWidget(widget)
-        bar.addWidget(self.saved_label, 1)
-        return bar
+        self.saved_label = QLabel()  # short text; the full paths are its tooltip
+        export, validation = QHBoxLayout(), QHBoxLayout()
+        for widget in (QLabel("Export profile"), self.method, self.all_methods,
+                       self.save_button, save_as):
+            export.addWidget(widget)
+        export.addWidget(self.saved_label, 1)
+        validation.addWidget(validate)
+        validation.addWidget(self.record_validation)
+        validation.addStretch(1)
+        rows = QVBoxLayout()
+        rows.addLayout(export)
+        rows.addLayout(validation)
+        return rows
 
     # -- showing a result ---------------------------------------------------------------------
     def show_result(self, result: tasks.SessionResult) -> None:
@@ -301,8 +322,8 @@ class ResultsPage(Page):
                                                "choose another folder", "error")
             return []
         self.saved += [p for p in paths if p not in self.saved]
-        self.saved_label.setText(f"saved {len(paths)} profile(s) in {paths[0].parent}"
-                                 if paths else "")
+        where = "the library" if directory is None else directory.name
+        self.saved_label.setText(f"saved {len(paths)} to {where}" if paths else "")
         self.saved_label.setToolTip("\n".join(str(p) for p in paths))
         log.info("saved %s", ", ".join(map(str, paths)))
         return paths

@@ -27,7 +27,7 @@ def summary_html(outcomes: list[UnitOutcome]) -> str:
                      "-" if residual is None else f"{residual:.2f}",
                      outcome.shown_result.info.label if outcome.method else "-",
                      outcome.cause or "exported"])
-    return single._table(["unit", "segment", "verdict", "residual (% of field)",
+    return single.table_html(["unit", "segment", "verdict", "residual (% of field)",
                           "recommended method", "remark"], rows)
 
 
