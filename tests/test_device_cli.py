@@ -129,9 +129,10 @@ def test_emulate_then_record_with_faults_gives_a_loadable_recording(tmp_path):
 def test_a_full_calibration_motion_recorded_from_the_emulator_calibrates(tmp_path):
     link, output = tmp_path / "unit", tmp_path / "rec.csv"
     # The 60 s motion played 5x faster: the unit's clock still counts 100 Hz.
-    unit = emulate(link, "--rate", "100", "--time-scale", "5", "--seconds", "13.5")
-    assert record(link, output, "--protocol", "binary-v1", "--seconds", "12.6",
-                  timeout=60).returncode == 0
+    # Recorded until the unit closes its port (no --seconds: that is a complete recording).
+    unit = emulate(link, "--rate", "100", "--time-scale", "5", "--seconds", "13")
+    done = record(link, output, "--protocol", "binary-v1", timeout=90)
+    assert done.returncode == 0, done.stderr
     unit.wait(10)
     assert load_recording(output).duration > 55  # the unit's clock, not the wall clock
     profile = tmp_path / "p.json"
