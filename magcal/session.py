@@ -208,14 +208,12 @@ class Session:
         heading = self._validation_heading()
         best = min(usable, key=lambda m: (VERDICT_RANK[usable[m].verdict],
                                           heading.get(m, np.inf), PREFERENCE.index(m)))
-        label, verdict = usable[best].info.label, usable[best].verdict
+        info, verdict = usable[best].info, usable[best].verdict
         if best in heading:
-            why = f"lowest heading RMSE on the validation trial ({heading[best]:.2f} deg)"
-        elif usable[best].info.estimates_alignment:
-            why = "the richest model that passed (it also estimates the alignment to the gyro)"
+            why = f"the lowest heading RMSE on the validation trial ({heading[best]:.2f} deg)"
         else:
-            why = "the best verdict"
-        return Recommendation(best, f"{label}: verdict {verdict}, {why}")
+            why = f"the richest model with the best verdict ({info.summary})"
+        return Recommendation(best, f"{info.label} (verdict {verdict}): {why}")
 
     def _validation_heading(self) -> dict[str, float]:
         report = self.validation

@@ -125,7 +125,7 @@ def test_cli_prints_the_verdict_and_every_check(paper_csv, tmp_path, capsys):
 def test_recommendation_never_picks_a_failed_calibration(paper_sim, poor_csv):
     good = Session(paper_sim[0]).run(METHOD_IDS)
     advice = good.recommendation()
-    assert advice.method == PREFERENCE[0] and "pass" in advice.reason
+    assert advice.method == PREFERENCE[0] and "(verdict pass)" in advice.reason
     poor = Session.open(poor_csv).run(["ellipsoid", "1"])
     assert poor.recommendation().method is None
     assert "more directions" in poor.recommendation().reason

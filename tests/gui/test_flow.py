@@ -70,6 +70,9 @@ def test_guided_calibration_exports_the_profile_calibrate_gives(make_window, qtb
     assert results.table1.columnCount() == len(METHODS)
     assert "\u00b1" in results.table1.item(0, 0).text()
     assert results.method.currentData() == results.result.session.recommendation().method
+    first = next(iter(results.result.session.results.values()))  # the CLI's checks, shown
+    quality = results.quality.topLevelItem(0)
+    assert quality.text(1) == first.verdict and quality.childCount() == len(first.checks)
     screenshot(window, "6-results")
     for index in range(results.tabs.count()):
         results.tabs.setCurrentIndex(index)

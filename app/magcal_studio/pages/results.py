@@ -62,7 +62,7 @@ class ResultsPage(Page):
         self.table1.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
         self.table1.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.Stretch)
         self.quality = QTreeWidget()
-        self.quality.setHeaderLabels(["method / number", "value", "verdict", "reason"])
+        self.quality.setHeaderLabels(["method / check", "verdict", "measured, and what to do"])
         self.convergence = ConvergencePlot()
         self.posture = PosturePlot()
         self.table2 = ValidationTables()
@@ -206,18 +206,18 @@ class ResultsPage(Page):
         """Each method's verdict and checks (the one set of rules, as the command line)."""
         self.quality.clear()
         for method, outcome in result.session.results.items():
-            top = QTreeWidgetItem([tasks.method_label(method), "", outcome.verdict,
+            top = QTreeWidgetItem([tasks.method_label(method), outcome.verdict,
                                    outcome.refusal])
-            top.setForeground(2, state_colour("fail" if outcome.verdict == "refused"
+            top.setForeground(1, state_colour("fail" if outcome.verdict == "refused"
                                               else outcome.verdict))
             for check in outcome.checks:
-                item = QTreeWidgetItem([check["name"], f"{check['value']:.3g}",
-                                        check["verdict"], check["message"]])
-                item.setForeground(2, state_colour(check["verdict"]))
+                measured = check["message"].removeprefix(check["name"]).strip()
+                item = QTreeWidgetItem([check["name"], check["verdict"], measured])
+                item.setForeground(1, state_colour(check["verdict"]))
                 top.addChild(item)
             self.quality.addTopLevelItem(top)
         self.quality.expandAll()
-        for column in range(3):
+        for column in range(2):
             self.quality.resizeColumnToContents(column)
 
     # -- replay -------------------------------------------------------------------------------
