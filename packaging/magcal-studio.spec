@@ -22,6 +22,7 @@ ROOT = Path(SPECPATH).resolve().parent
 PACKAGING = ROOT / "packaging"
 sys.path.insert(0, str(ROOT))
 from magcal import __version__  # noqa: E402  (the one place the version is defined)
+from magcal.cli import command_modules  # noqa: E402
 
 APP_NAME = "magcal-studio"
 CLI_NAME = "magcal"
@@ -38,7 +39,9 @@ RUNTIME_HOOKS = [str(PACKAGING / "rthook_numba_cache.py")]
 # run time, so named here; magcal falls back to numba's JIT when they are missing. Their
 # digest is checked against the kernel sources shipped as .py above.
 AOT_KERNELS = "magcal.calibration._kernels_aot"
-HIDDEN_IMPORTS = [AOT_KERNELS] if importlib.util.find_spec(AOT_KERNELS) else []
+# The CLI imports only the chosen sub-command's module, by name (magcal.cli.COMMANDS).
+CLI_MODULES = [f"magcal.cli.{name}" for name in command_modules()]
+HIDDEN_IMPORTS = CLI_MODULES + ([AOT_KERNELS] if importlib.util.find_spec(AOT_KERNELS) else [])
 
 # Qt modules the app does not use (it needs QtCore, QtGui, QtWidgets, QtSvg for pyqtgraph's
 # SVG export, QtOpenGL/QtOpenGLWidgets for pyqtgraph.opengl), and other GUI stacks.

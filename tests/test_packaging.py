@@ -241,3 +241,11 @@ def test_ahead_of_time_kernels_are_bundled_when_built(spec):
     built = importlib.util.find_spec("magcal.calibration._kernels_aot") is not None
     for analysis in spec.Analysis:
         assert ("magcal.calibration._kernels_aot" in analysis.kwargs["hiddenimports"]) == built
+
+
+def test_every_cli_command_module_is_bundled(spec):
+    """The CLI imports a sub-command's module by name: PyInstaller finds it only when named."""
+    from magcal.cli import command_modules
+    for analysis in spec.Analysis:
+        hidden = analysis.kwargs["hiddenimports"]
+        assert {f"magcal.cli.{name}" for name in command_modules()} <= set(hidden)
