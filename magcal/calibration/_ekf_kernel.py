@@ -123,7 +123,8 @@ def ekf_pass(gyr, mag, dt, x0, p0, alignment0, q_field, r_mag, r_norm, gate_nis,
         window_nis += nis
         if (k + 1) % NIS_WINDOW == 0:
             if window_nis / NIS_WINDOW > NIS_EXPLODED:
-                return x, p, alignment, history, sigma_history, nis_sum, n_gated, residual_sq, EXPLODING_INNOVATIONS, k
+                return (x, p, alignment, history, sigma_history, nis_sum, n_gated,
+                        residual_sq, EXPLODING_INNOVATIONS, k)
             window_nis = 0.0
         r_used = r
         if nis > gate_nis:
@@ -143,14 +144,17 @@ def ekf_pass(gyr, mag, dt, x0, p0, alignment0, q_field, r_mag, r_norm, gate_nis,
         # --- divergence checks
         for i in range(n_state):
             if not np.isfinite(x[i]):
-                return x, p, alignment, history, sigma_history, nis_sum, n_gated, residual_sq, NOT_FINITE, k
+                return (x, p, alignment, history, sigma_history, nis_sum, n_gated,
+                        residual_sq, NOT_FINITE, k)
             if not p[i, i] > 0.0:
-                return x, p, alignment, history, sigma_history, nis_sum, n_gated, residual_sq, NOT_POSITIVE_DEFINITE, k
+                return (x, p, alignment, history, sigma_history, nis_sum, n_gated,
+                        residual_sq, NOT_POSITIVE_DEFINITE, k)
         for i in range(3):
             if x[3 + i] < gain_floor[i]:  # far start: project onto positive sensitivities
                 x[3 + i] = gain_floor[i]
             if not x[3 + i] > 0.0:
-                return x, p, alignment, history, sigma_history, nis_sum, n_gated, residual_sq, NONPHYSICAL_GAIN, k
+                return (x, p, alignment, history, sigma_history, nis_sum, n_gated,
+                        residual_sq, NONPHYSICAL_GAIN, k)
         if k % history_stride == 0:
             row = k // history_stride
             history[row, :6] = x[3:9]

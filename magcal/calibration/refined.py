@@ -128,7 +128,7 @@ def _filter_stage(gyr, mag, dt, use, start: Calibration, mag_noise, gyro_noise, 
                              [settings.init_lag_sigma_s]])
     p_params = np.diag(sigma0 ** 2)
     gate = np.inf
-    for n_pass in range(settings.filter_passes):
+    for _ in range(settings.filter_passes):
         first = int(np.argmax(use))
         m0 = np.linalg.solve(params[:9].reshape(3, 3), mag[first] - params[9:12])
         x0 = np.concatenate([m0 / np.linalg.norm(m0), params])
@@ -174,7 +174,8 @@ class _Problem:
         e2 = np.cross(self.centres, e1)
         self.bases = np.ascontiguousarray(np.stack([e1, e2], axis=2))
 
-    def evaluate(self, params, weight, gyro_var=np.zeros(3)):
+    def evaluate(self, params, weight, gyro_var=None):
+        gyro_var = np.zeros(3) if gyro_var is None else gyro_var
         return kernel.batch_normal_equations(
             self.gyr, self.mag, self.dt, weight, self.inv_sigma, self.window_start, params,
             self.centres, self.bases, self.directions, gyro_var)
@@ -183,7 +184,8 @@ class _Problem:
 def _reduced_system(blocks, damping: float, prior: float = 1e-9):
     """Eliminate the window directions: the global step's system and the back-substitution."""
     _, h_gg, g_g, h_gw, h_ww, g_w, _ = blocks
-    h_ww = h_ww + np.eye(2) * (prior + damping * np.trace(h_ww, axis1=1, axis2=2)[:, None, None] / 2)
+    trace = np.trace(h_ww, axis1=1, axis2=2)[:, None, None]
+    h_ww = h_ww + np.eye(2) * (prior + damping * trace / 2)
     h_ww_inv = np.linalg.inv(h_ww)
     coupling = h_gw @ h_ww_inv  # (W, 16, 2)
     h_red = h_gg + damping * np.diag(np.diag(h_gg)) - np.einsum("wij,wkj->ik", coupling, h_gw)
@@ -201,7 +203,7 @@ def _gauss_newton(problem: _Problem, params, weight, settings):
     blocks = problem.evaluate(params, weight)
     cost = float(np.sum(blocks[0] ** 2))
     damping = 1e-4
-    for iteration in range(1, settings.max_iterations + 1):
+    for iteration in range(1, settings.max_iterations + 1):  # noqa: B007 - returned below
         h_red, g_red, h_ww_inv = _reduced_system(blocks, damping)
         step_g = -_scaled_solve(h_red, g_red)
         step_w = -np.einsum("wij,wj->wi", h_ww_inv,
@@ -307,7 +309,7 @@ def _result(params, cov, batch, rejected, mag_noise, gyro_noise, settings) -> Ca
         gyro_bias_rad_s=params[12:15].copy(), time_offset_s=float(params[15]),
         diagnostics={"gyro_bias_rad_s": params[12:15].tolist(),
                      "time_offset_s": float(params[15]),
-                     "parameters": dict(zip(PARAMETER_NAMES, params.tolist())),
+                     "parameters": dict(zip(PARAMETER_NAMES, params.tolist(), strict=False)),
                      "parameter_covariance": cov.tolist(), "batch": batch,
                      "rejected_samples": rejected, "mag_noise": mag_noise.tolist(),
                      "gyro_noise": gyro_noise.tolist(),

@@ -75,7 +75,7 @@ class MotionPage(Page):
         rotation = QGroupBox(f"Rotation about each body axis (target {ROTATION_TARGET_DEG:.0f} "
                              "deg each)")
         grid = QGridLayout(rotation)
-        for axis, (bar, label) in enumerate(zip(self.axis_bars, self.axis_labels)):
+        for axis, (bar, label) in enumerate(zip(self.axis_bars, self.axis_labels, strict=False)):
             grid.addWidget(label, axis, 0)
             grid.addWidget(bar, axis, 1)
         coverage = QGroupBox("Field directions seen (100 regions)")
@@ -110,7 +110,7 @@ class MotionPage(Page):
         details = self.context.session
         self.picture.set_segment(details.segment, details.side
                                  if details.segment_label != details.segment else "")
-        for label, phrase in zip(self.axis_labels, MOTION_PHRASES[details.segment]):
+        for label, phrase in zip(self.axis_labels, MOTION_PHRASES[details.segment], strict=False):
             label.setText(phrase)
         self.say(instructions(details.segment))
         self.hint.setText(MOTION_PHRASES[details.segment][0].capitalize() + ".")
@@ -193,7 +193,7 @@ class MotionPage(Page):
         self.guidance = guidance
         self.elapsed.set(f"{guidance.duration_s:.0f} s recorded", "idle")
         for bar, fraction, degrees in zip(self.axis_bars, guidance.rotation_fraction,
-                                          guidance.rotation_deg):
+                                          guidance.rotation_deg, strict=False):
             bar.setValue(int(100 * fraction))
             bar.setToolTip(f"{degrees:.0f} deg")
         self.coverage.set_counts(guidance.coverage)

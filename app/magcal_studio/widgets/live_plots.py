@@ -7,7 +7,7 @@ peak downsampling and clip-to-view keep a redraw cheap whatever the rate.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import pyqtgraph as pg
 from PySide6.QtCore import QEvent, QObject, QTimer

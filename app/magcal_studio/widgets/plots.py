@@ -87,7 +87,7 @@ class ConvergencePlot(_Stack):
                 continue
             time = np.asarray(history["time_s"])
             x = np.asarray(history["pass"]) - 1 + (time - time.min()) / max(np.ptp(time), 1e-9)
-            for plot, (key, _) in zip(self.plots, PARAMETERS):
+            for plot, (key, _) in zip(self.plots, PARAMETERS, strict=False):
                 value, sigma = np.asarray(history[key]), np.asarray(history[f"{key}_sigma"])
                 ranges.setdefault(key, []).extend(np.percentile(value, [1, 99]))
                 for axis in range(3):
@@ -100,7 +100,7 @@ class ConvergencePlot(_Stack):
                     plot.addItem(pg.FillBetweenItem(
                         plot.plot(x, value[:, axis] + sigma[:, axis], pen=None),
                         plot.plot(x, value[:, axis] - sigma[:, axis], pen=None), brush=fill))
-        for plot, (key, _) in zip(self.plots, PARAMETERS):
+        for plot, (key, _) in zip(self.plots, PARAMETERS, strict=False):
             if key in ranges:  # the estimates, not the huge +-1 sigma bands of the first steps
                 low, high = min(ranges[key]), max(ranges[key])
                 pad = max(0.05 * (high - low), 1e-3 * abs(high))
