@@ -6,6 +6,7 @@ module and looks at what got loaded.
 """
 
 import pkgutil
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -39,3 +40,13 @@ def test_importing_every_core_module_loads_no_qt():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert len(modules) > 10
     assert out.stdout.strip() == "", f"Qt loaded by the core: {out.stdout}"
+
+
+def test_ruff_finds_nothing():
+    """The lint rules in pyproject.toml hold for the whole tree."""
+    ruff = shutil.which("ruff", path=str(Path(sys.executable).parent)) or shutil.which("ruff")
+    if ruff is None:
+        pytest.skip("ruff is not installed (pip install -e '.[test]' brings it)")
+    out = subprocess.run([ruff, "check", "--no-cache", "."], cwd=REPO, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
