@@ -27,7 +27,6 @@ from ..formats import IMPORT_FORMATS
 from ..formats.importer import import_files
 from ..formats.opensense import common_time_base, write_sto
 from ..outputs import check_writable
-from ..posture import fuse_vqf, integrate_gyro
 from ..profile import calibration_from_profile, read_profile
 from ..recording import load_recording
 
@@ -83,20 +82,16 @@ def single_posture_inputs(args) -> tuple[Path, Path | None]:
 
 
 def run_posture_opensense(args) -> int:
-    if args.gyro_only and (args.profile or args.no_mag):
-        raise InputError("--gyro-only uses no magnetometer: drop --profile and --no-mag")
-    if args.profile and args.no_mag:
-        raise InputError("--profile calibrates the magnetometer that --no-mag switches off: "
-                         "drop one of them")
+    from .posture import check_fusion_choices, estimate_posture
+
+    check_fusion_choices(args)
     check_writable(args.output)
     recordings = [load_recording(path) for path in args.recording]
     calibrations = pair_profiles(recordings, list(args.profile or []))
     names, notes = column_names(recordings)
     series = []
     for recording, calibration in zip(recordings, calibrations, strict=True):
-        estimate = (integrate_gyro(recording) if args.gyro_only else
-                    fuse_vqf(recording, calibration, use_mag=not args.no_mag,
-                             mag_rejection=args.mag_rejection, variant=args.variant))
+        estimate = estimate_posture(recording, calibration, args)
         series.append((estimate.time, estimate.quat))
     time, quats = common_time_base(series, names)
     rate = _data_rate(recordings[0], time)

@@ -64,22 +64,31 @@ def run_posture(args) -> int:
     if args.format == "opensense":
         return run_posture_opensense(args)
     args.recording, args.profile = single_posture_inputs(args)
+    check_fusion_choices(args)
     check_writable(args.output, "posture file")
+    calibration = load_calibration(args.profile) if args.profile else None
+    recording = load_recording(args.recording)
+    estimate = estimate_posture(recording, calibration, args)
+    estimate.save(args.output)
+    print(f"wrote {len(recording)} rows to {args.output} ({estimate.describe()})")
+    return 0
+
+
+def check_fusion_choices(args) -> None:
+    """The options of ``posture`` that exclude each other (one line, exit 2)."""
     if args.gyro_only and (args.profile or args.no_mag):
         raise InputError("--gyro-only uses no magnetometer: drop --profile and --no-mag")
     if args.profile and args.no_mag:
         raise InputError("--profile calibrates the magnetometer that --no-mag switches off: "
                          "drop one of them")
-    calibration = load_calibration(args.profile) if args.profile else None
-    recording = load_recording(args.recording)
+
+
+def estimate_posture(recording, calibration, args):
+    """Gyro integration, or VQF with the chosen magnetometer input and settings."""
     if args.gyro_only:
-        estimate = integrate_gyro(recording)
-    else:
-        estimate = fuse_vqf(recording, calibration, use_mag=not args.no_mag,
-                            mag_rejection=args.mag_rejection, variant=args.variant)
-    estimate.save(args.output)
-    print(f"wrote {len(recording)} rows to {args.output} ({estimate.describe()})")
-    return 0
+        return integrate_gyro(recording)
+    return fuse_vqf(recording, calibration, use_mag=not args.no_mag,
+                    mag_rejection=args.mag_rejection, variant=args.variant)
 
 
 def run_validate(args) -> int:
