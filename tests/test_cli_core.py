@@ -181,3 +181,12 @@ def test_smoke_every_other_command_starts(command):
     done = run_magcal(command, "--help", timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith(f"usage: magcal {command}")
+
+
+def test_simulate_choices_name_every_scenario_and_motion():
+    """The parser lists them without importing the simulator (fast --help); they must agree."""
+    from magcal.cli import core
+    from magcal.simulate import MOTIONS, SCENARIOS
+
+    assert set(core.SCENARIO_NAMES) == set(SCENARIOS)
+    assert set(core.MOTION_NAMES) == set(MOTIONS)
