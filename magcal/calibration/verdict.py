@@ -4,7 +4,9 @@
 Each check grades one number against two limits: at or better than ``good`` passes, worse
 than ``poor`` fails, in between warns. The overall verdict is the worst check. The limits
 follow the tools labs know (MotionCal's gaps and variance, ArduPilot's fitness, PX4's
-rotation minimum) and the uncertainty the filter reports (METHOD.md, "physical floor").
+rotation minimum) and the uncertainty the filter reports (METHOD.md, "physical floor"). The
+residual limits leave room for what real units show after a good calibration: the project's
+nine real recordings keep 1.4-3.6 % of the field with every method (room and body).
 """
 
 from __future__ import annotations
