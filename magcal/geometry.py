@@ -58,6 +58,21 @@ def zyz_deg(alignment: np.ndarray) -> np.ndarray:
     return np.array([psi, theta, phi])
 
 
+
+def zyz_sigma_deg(alignment: np.ndarray, cov_rotvec: np.ndarray) -> np.ndarray:
+    """1-sigma of the paper's Z-Y-Z angles for an alignment known to a rotation-vector
+    covariance ``cov_rotvec`` (rad^2, right-multiplied: ``A exp([d x])``), by a numerical
+    Jacobian. Huge near ``theta = 0``, which is the honest answer: there the angles are not
+    separately determined."""
+    base, eps = zyz_deg(alignment), 1e-6
+    jac = np.empty((3, 3))
+    for i in range(3):
+        step = np.zeros(3)
+        step[i] = eps
+        moved = zyz_deg(alignment @ Rotation.from_rotvec(step).as_matrix())
+        jac[:, i] = ((moved - base + 180) % 360 - 180) / eps
+    return np.sqrt(np.diag(jac @ cov_rotvec @ jac.T))
+
 def from_zyz_deg(psi_theta_phi: np.ndarray) -> np.ndarray:
     return Rotation.from_euler("ZYZ", psi_theta_phi, degrees=True).as_matrix()
 

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..errors import CalibrationRefused
-from ..geometry import zyz_deg
+from ..geometry import zyz_sigma_deg
 from ..recording import Recording
 from . import _ekf_kernel as kernel
 from .excitation import MAX_ALIGNMENT_SIGMA_DEG, MAX_RELATIVE_SIGMA
@@ -303,7 +303,7 @@ def _result(recording, method, x, p, alignment, history, passes, settings, init,
     uncertainty = {"sensitivity": sigma[3:6].tolist(), "offset": sigma[6:9].tolist()}
     if method == 2:
         uncertainty["alignment_rotvec_deg"] = np.degrees(sigma[9:12]).tolist()
-        uncertainty["alignment_zyz_deg"] = _zyz_sigma(alignment, p[9:12, 9:12]).tolist()
+        uncertainty["alignment_zyz_deg"] = zyz_sigma_deg(alignment, p[9:12, 9:12]).tolist()
     last = passes[-1]
     return Calibration(
         method=f"kondo-{method}", offset=x[6:9], soft_iron=np.diag(x[3:6]), alignment=alignment,
@@ -313,21 +313,6 @@ def _result(recording, method, x, p, alignment, history, passes, settings, init,
                      "init_offset": list(map(float, offset0)), "settings": asdict(settings),
                      "innovation_rms": last["innovation_rms"], "nis_mean": last["nis_mean"],
                      "gated": last["gated"]})
-
-
-def _zyz_sigma(alignment: np.ndarray, cov_delta: np.ndarray) -> np.ndarray:
-    """1-sigma of the paper's Z-Y-Z angles, by a numerical Jacobian (huge near theta = 0,
-    which is the honest answer: there the angles are not separately determined)."""
-    base = zyz_deg(alignment)
-    jac = np.empty((3, 3))
-    eps = 1e-6
-    for i in range(3):
-        d = np.zeros(3)
-        d[i] = eps
-        diff = zyz_deg(alignment @ kernel.exp_so3(d)) - base
-        jac[:, i] = (diff + 180) % 360 - 180
-    jac /= eps
-    return np.sqrt(np.diag(jac @ cov_delta @ jac.T))
 
 
 def _history(recording: Recording, history: list[dict], method: int) -> dict:

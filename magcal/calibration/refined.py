@@ -48,6 +48,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..errors import CalibrationRefused
+from ..geometry import zyz_sigma_deg
 from ..recording import Recording
 from . import _refined_kernel as kernel
 from .ellipsoid import ellipsoid_calibration
@@ -294,6 +295,7 @@ def _profile_uncertainty(params: np.ndarray, cov: np.ndarray) -> dict:
     return {"soft_iron": np.sqrt(np.diag(cov_sa[:9, :9])).reshape(3, 3).tolist(),
             "sensitivity": np.sqrt(np.diag(cov_sa[:9, :9]))[[0, 4, 8]].tolist(),
             "alignment_rotvec_deg": np.degrees(np.sqrt(np.diag(cov_sa[9:, 9:]))).tolist(),
+            "alignment_zyz_deg": zyz_sigma_deg(alignment, cov_sa[9:, 9:]).tolist(),
             "offset": sigma[9:12].tolist(),
             "gyro_bias_deg_s": np.degrees(sigma[12:15]).tolist(),
             "gyro_bias_rad_s": sigma[12:15].tolist(),

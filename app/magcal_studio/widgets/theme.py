@@ -55,6 +55,10 @@ def apply_theme(app, name: str) -> None:
                           (QPalette.ColorRole.ButtonText, (220, 220, 220)),
                           (QPalette.ColorRole.Highlight, (42, 130, 218))):
             palette.setColor(role, QColor(*rgb))
+        disabled = QColor(125, 125, 128)  # greyed text: a disabled control must look disabled
+        for role in (QPalette.ColorRole.Text, QPalette.ColorRole.WindowText,
+                     QPalette.ColorRole.ButtonText):
+            palette.setColor(QPalette.ColorGroup.Disabled, role, disabled)
     else:
         palette = app.style().standardPalette()
     app.setPalette(palette)
