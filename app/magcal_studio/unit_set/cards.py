@@ -55,12 +55,13 @@ class UnitCard(QGroupBox):
         self.losses = Badge("lost 0", widest="lost 00000")
         self.samples = Badge("0 s", widest="000 s")
         self.trace = Trace()
-        self.axes = [QProgressBar(maximum=100, format=f"{a} %p %", textVisible=True)
-                     for a in "xyz"]
+        # value 0, not Qt's "no value yet": the labels show before the motion starts
+        self.axes = [QProgressBar(maximum=100, value=0, format=f"rotation {a} %p %",
+                                  textVisible=True) for a in "xyz"]
         for bar, colour in zip(self.axes, AXIS_PENS, strict=True):
             bar.setStyleSheet(f"QProgressBar::chunk {{ background: {colour}; }}")
             bar.setMaximumHeight(bar.fontMetrics().height() + 4)
-        self.coverage = QProgressBar(maximum=100, format="coverage %p %")
+        self.coverage = QProgressBar(maximum=100, value=0, format="coverage %p %")
         self.coverage.setMaximumHeight(self.coverage.fontMetrics().height() + 4)
         self.readiness = Badge("not recording", widest="disconnected, kept on disk")
         self.reason = QLabel(wordWrap=True)
