@@ -69,3 +69,24 @@ def test_method2_accepts_a_unit_its_model_cannot_fully_describe():
     if not result.diagnostics["converged"]:
         assert np.all(np.array(result.uncertainty["alignment_rotvec_deg"])
                       >= result.history["alignment_rotvec_sigma_deg"][-1])
+
+
+def test_long_rest_before_the_motion_does_not_derail_the_paper_methods(data_dir):
+    """BROAD's first 90 s begin with 40 s of rest; 10 s more made method 2 diverge and
+    method 1 wander (no gyro bias in their model). The filters now skip long rest at the
+    ends, and the result matches the one from the motion alone."""
+    broad = load_recording(data_dir / "broad_02_distorted.csv.gz")
+    start = broad.slice(0, int(90 * broad.rate_hz))
+    rested = add_still(start, 10.0)
+    for method in ("1", "2"):
+        result = calibrate(rested, method)
+        first, _ = result.quality["filtered_span_s"]
+        assert first > 30.0  # the rest was left out of the filter...
+        alone = calibrate(start, method)
+        # ...and the extra rest changed nothing
+        assert np.median(direction_errors_deg(result, alone)) < 0.05
+
+
+def test_a_short_rest_is_kept(paper_sim):
+    result = calibrate(paper_sim[0], "2")  # the simulated motion starts after 2 s of rest
+    assert "filtered_span_s" not in result.quality

@@ -19,7 +19,7 @@ from .excitation import check_conditioning, check_excitation
 from .kondo import KondoSettings, run_kondo
 from .methods import METHOD_IDS, METHOD_TABLE, MethodInfo, method_info
 from .model import Calibration
-from .quality import field_numbers, motion_numbers
+from .quality import field_numbers, motion_numbers, motion_span
 from .refined import RefinedSettings, run_refined
 from .verdict import Check, overall, quality_checks
 
@@ -39,6 +39,7 @@ class Preparation:
     motion: dict
     excitation: dict
     ellipsoid: Calibration
+    span: tuple[int, int]  # samples the paper's filters use (long rest at the ends left out)
 
 
 def prepare(recording: Recording) -> Preparation:
@@ -46,7 +47,7 @@ def prepare(recording: Recording) -> Preparation:
     recording.require_samples(MIN_SAMPLES, "calibration")
     excitation = check_excitation(recording)
     return Preparation(motion_numbers(recording), excitation,
-                       ellipsoid_calibration(recording.mag))
+                       ellipsoid_calibration(recording.mag), motion_span(recording))
 
 
 def calibrate(recording: Recording, method: str = "2", init: str = "auto",
@@ -71,6 +72,9 @@ def calibrate(recording: Recording, method: str = "2", init: str = "auto",
     result.quality = {**prepared.motion, **field_numbers(recording, result),
                       "excitation": prepared.excitation,
                       "rejected_samples": _rejected_samples(result)}
+    if info.id in ("1", "2") and prepared.span != (0, len(recording)):
+        result.quality["filtered_span_s"] = [float(recording.time[prepared.span[0]]),
+                                             float(recording.time[prepared.span[1] - 1])]
     left_out = result.diagnostics.get("rejected_samples", {})
     if left_out:  # samples a method left out of its estimate (not merely down-weighted)
         result.quality["left_out_samples"] = int(left_out.get("field_norm", 0)
@@ -96,6 +100,8 @@ def _paper_method(recording, method, init, sensor, settings, prepared) -> Calibr
     else:
         desc = sensor if isinstance(sensor, SensorDescription) else load_sensor(sensor)
         sensitivity0, offset0 = desc.nominal_sensitivity, desc.nominal_offset
+    if prepared.span != (0, len(recording)):
+        recording = recording.slice(*prepared.span)
     return run_kondo(recording, method, sensitivity0, offset0, init=init,
                      init_sigma_rel=INIT_SIGMA_REL[init], far_start=init == "nominal",
                      settings=settings if isinstance(settings, KondoSettings)

@@ -45,6 +45,31 @@ def rotation_axis_spread(recording: Recording) -> np.ndarray:
     return np.sort(np.linalg.eigvalsh(moment))[::-1]
 
 
+#: Rest at either end longer than this is left out of the paper's filters (see motion_span).
+MAX_REST_S = 3.0
+REST_KEPT_S = 1.0
+MOVING_RAD_S = 0.2  # averaged over 0.5 s, as the validation's "moving" samples
+
+
+def motion_span(recording: Recording) -> tuple[int, int]:
+    """Sample range of the recording without long rest at its ends (each end keeps
+    ``REST_KEPT_S``). The paper's filters model no gyro bias: during a long rest the bias
+    turns their predicted field while the readings stay put, which can derail the estimate
+    (seen on BROAD's 40-50 s of rest before the motion), and the rest adds no information."""
+    n = len(recording)
+    window = max(1, int(round(0.5 * recording.rate_hz)))
+    rate = np.linalg.norm(recording.gyr, axis=1)
+    kernel = np.ones(window) / window
+    moving = np.flatnonzero(np.convolve(rate, kernel, mode="same") > MOVING_RAD_S)
+    if not len(moving):
+        return 0, n
+    keep = int(round(REST_KEPT_S * recording.rate_hz))
+    longest = int(round(MAX_REST_S * recording.rate_hz))
+    start = moving[0] - keep if moving[0] > longest else 0
+    stop = moving[-1] + 1 + keep if n - 1 - moving[-1] > longest else n
+    return int(max(start, 0)), int(min(stop, n))
+
+
 def motion_numbers(recording: Recording) -> dict:
     """What the motion gave, whatever the method: length and rotation."""
     return {
