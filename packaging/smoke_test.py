@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-DEMO_TIMEOUT_S = 600  # the demo compiles the EKF and runs every method on a shared machine
+DEMO_TIMEOUT_S = 600  # the demo runs every method (and compiles the kernels without AOT)
 APP_TIMEOUT_S = 120
 SUFFIX = ".exe" if sys.platform == "win32" else ""
 
@@ -85,7 +85,7 @@ def check(bundle: Path, expect_version: str | None, runs: int) -> dict[str, floa
         for table in ("Table 1", "Table 2"):
             if table not in demo.stdout:
                 raise SmokeTestFailure(f"magcal demo printed no {table}: {demo.stdout[-500:]}")
-        print(f"ok  magcal demo ({demo_s:.0f} s, first run: compiles the EKF)")
+        print(f"ok  magcal demo ({demo_s:.0f} s, first run)")
         selftest, _ = run([app, "--self-test"], env, APP_TIMEOUT_S)
         print(f"ok  magcal-studio --self-test: {selftest.stdout.strip()}")
         times = {"magcal --version": [run([cli, "--version"], env, APP_TIMEOUT_S)[1]

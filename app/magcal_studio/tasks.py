@@ -49,7 +49,8 @@ class SessionResult:
 
 
 def warm_up(progress, cancelled) -> None:
-    """Compile the EKF (numba) on a short simulated motion, so that the first real
+    """Load the filter kernels (compiled at install; numba compiles them where that could
+    not be done) on a short simulated motion, so that the first real
     calibration is fast."""
     recording, _ = simulate(SimulationConfig(duration_s=20.0, rate_hz=50.0), seed=0)
     for method in ("1", "2"):
