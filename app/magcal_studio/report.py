@@ -119,9 +119,11 @@ def profiles_html(paths: list[Path]) -> str:
         return "<p>No profile saved in this session yet.</p>"
     folders = sorted({str(Path(p).parent) for p in paths})
     where = f"<p>In {html.escape(', '.join(folders))}:</p>"
-    return where + table_html(["profile file", "sha256"],
-                          [[Path(p).name, sha256_of(p) if Path(p).exists() else "(missing)"]
-                           for p in paths])
+    # One row per line, not two cells side by side: a long name wrapping in a narrow cell
+    # would interleave with the digest in the PDF's text.
+    rows = [f"<p><b>{html.escape(Path(p).name)}</b><br/><tt>sha256 "
+            f"{sha256_of(p) if Path(p).exists() else '(missing)'}</tt></p>" for p in paths]
+    return where + "".join(rows)
 
 
 def details_html(inputs: ReportInputs) -> str:
