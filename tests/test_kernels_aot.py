@@ -129,7 +129,7 @@ from magcal.calibration import calibrate
 from magcal.simulate import SimulationConfig, simulate
 recording = simulate(SimulationConfig(duration_s=20.0, rate_hz=50.0), seed=3)[0]
 out = {"backend": _jit.backend()}
-for method in ("1", "2", "refined"):
+for method in sys.argv[1:]:
     c = calibrate(recording, method)
     out[method] = [c.offset.tolist(), c.soft_iron.tolist(), c.alignment.tolist(),
                    c.uncertainty["sensitivity"], c.uncertainty["offset"]]
@@ -137,17 +137,19 @@ print(json.dumps(out))
 """
 
 
-def _results_in_fresh_interpreter(**env) -> dict:
-    done = subprocess.run([sys.executable, "-c", RESULTS], capture_output=True, text=True,
-                          env={**os.environ, **env}, check=True)
+def _results_in_fresh_interpreter(methods, **env) -> dict:
+    done = subprocess.run([sys.executable, "-c", RESULTS, *methods], capture_output=True,
+                          text=True, env={**os.environ, **env}, check=True)
     return json.loads(done.stdout)
 
 
 @needs_aot
 @pytest.mark.slow  # the JIT interpreter compiles the kernels when numba's cache is empty
 def test_ahead_of_time_and_jit_calibrations_agree():
-    aot = _results_in_fresh_interpreter()
-    jit = _results_in_fresh_interpreter(MAGCAL_KERNELS="jit")
+    """Methods 1 and 2 end to end on both back ends (the refined kernels are checked against
+    their own source above: compiling them once more with the JIT would double the test)."""
+    aot = _results_in_fresh_interpreter(("1", "2"))
+    jit = _results_in_fresh_interpreter(("1", "2"), MAGCAL_KERNELS="jit")
     assert (aot.pop("backend"), jit.pop("backend")) == ("aot", "jit")
     for method in aot:
         for got, expected in zip(aot[method], jit[method], strict=True):
