@@ -1,6 +1,6 @@
 """The profile library: profiles saved per sensor unit and date in the user data directory
-(``profiles/<unit id>/<date>_<athlete>_<segment>_<method>.json``), found again per unit and
-"closest to this date" (as imucal does). Core, so that the command line and the app share it.
+(``profiles/<unit id>/<date>_<athlete>_<segment>_<method>.json``), listed per unit, newest
+first. Core, so that the command line and the app share it.
 
 The data directory is the platform's user data folder for ``magcal`` (platformdirs:
 ``~/.local/share/magcal`` on Linux, ``%LOCALAPPDATA%\\magcal`` on Windows), or
@@ -116,17 +116,3 @@ def delete_entry(entry: LibraryEntry) -> None:
     if entry.path.parent.is_dir() and not any(entry.path.parent.iterdir()):
         entry.path.parent.rmdir()
 
-
-def closest_profile(unit_id: str, when_utc: str, root: Path | None = None) -> LibraryEntry | None:
-    """The readable profile of a unit created closest to ``when_utc`` (ISO 8601)."""
-    from datetime import datetime
-
-    def distance(entry: LibraryEntry) -> float:
-        try:
-            return abs((datetime.fromisoformat(entry.created_utc)
-                        - datetime.fromisoformat(when_utc)).total_seconds())
-        except ValueError:
-            return float("inf")
-
-    entries = [e for e in list_library(root).get(unit_id, []) if not e.error]
-    return min(entries, key=distance, default=None)

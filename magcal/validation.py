@@ -26,6 +26,7 @@ from scipy.ndimage import uniform_filter1d
 from scipy.spatial.transform import Rotation
 
 from .calibration.model import Calibration
+from .calibration.quality import MOVING_RAD_S, SMOOTHING_S
 from .geometry import angle_between_deg, euler_deg, rotation_from_wxyz, wxyz
 from .posture import PostureEstimate, fuse_vqf, integrate_gyro, reference_quaternions
 from .recording import Recording
@@ -33,10 +34,8 @@ from .sensors import G0
 from .serialise import jsonable
 from .simulate import SimulationConfig, simulate
 
-#: Moving: the gyro rate averaged over SMOOTHING_S exceeds MOVING_RAD_S; the scored span runs
-#: from the first to the last such sample (rest before and after the motion is left out).
-MOVING_RAD_S = 0.2
-SMOOTHING_S = 0.5
+#: Moving (MOVING_RAD_S, SMOOTHING_S: calibration.quality): the scored span runs from the first
+#: to the last moving sample (rest before and after the motion is left out).
 #: Still: averaged rate below STILL_RAD_S and specific force within STILL_ACC_M_S2 of g, so
 #: that the accelerometer measures gravity alone.
 STILL_RAD_S = 0.05

@@ -48,7 +48,10 @@ def rotation_axis_spread(recording: Recording) -> np.ndarray:
 #: Rest at either end longer than this is left out of the paper's filters (see motion_span).
 MAX_REST_S = 3.0
 REST_KEPT_S = 1.0
-MOVING_RAD_S = 0.2  # averaged over 0.5 s, as the validation's "moving" samples
+#: Moving: the gyro rate averaged over SMOOTHING_S exceeds MOVING_RAD_S (also what the
+#: validation scores, :mod:`magcal.validation`).
+MOVING_RAD_S = 0.2
+SMOOTHING_S = 0.5
 
 
 def motion_span(recording: Recording) -> tuple[int, int]:
@@ -57,7 +60,7 @@ def motion_span(recording: Recording) -> tuple[int, int]:
     turns their predicted field while the readings stay put, which can derail the estimate
     (seen on BROAD's 40-50 s of rest before the motion), and the rest adds no information."""
     n = len(recording)
-    window = max(1, int(round(0.5 * recording.rate_hz)))
+    window = max(1, int(round(SMOOTHING_S * recording.rate_hz)))
     rate = np.linalg.norm(recording.gyr, axis=1)
     kernel = np.ones(window) / window
     moving = np.flatnonzero(np.convolve(rate, kernel, mode="same") > MOVING_RAD_S)

@@ -73,10 +73,6 @@ def overall(checks: list[Check]) -> str:
     return max((c.verdict for c in checks), key=VERDICTS.index, default="pass")
 
 
-def failed(checks: list[Check]) -> list[Check]:
-    return [c for c in checks if c.verdict == "fail"]
-
-
 def _coverage(q: dict) -> Check:
     covered = 100.0 - q["gaps_percent"]
     return _grade("field directions covered", covered, COVERAGE_GOOD, COVERAGE_POOR, True,
