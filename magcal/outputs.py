@@ -8,6 +8,7 @@ from __future__ import annotations
 import errno
 import gzip
 import os
+import re
 import secrets
 import stat
 from pathlib import Path
@@ -15,6 +16,11 @@ from pathlib import Path
 from .errors import InputError
 
 REMEDY = "choose another file or folder"
+
+
+def safe_name(text: str) -> str:
+    """A file name from a unit id or port: letters, digits, ``.``, ``_``, ``-``."""
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-.") or "unit"
 
 
 def check_writable(path: str | Path, what: str = "output") -> Path:

@@ -127,6 +127,15 @@ class Recording:
         return buffer.getvalue()
 
 
+def recording_stem(path: str | Path) -> str:
+    """``rec`` of ``rec.csv`` or ``rec.csv.gz`` (what a recording's profile is named after)."""
+    name = Path(path).name
+    for suffix in (".csv.gz", ".csv"):
+        if name.endswith(suffix):
+            return name[: -len(suffix)]
+    return Path(name).stem
+
+
 def csv_header(meta: dict, columns) -> str:
     """The ``# key: value`` metadata lines, then the column header row."""
     return "".join(f"# {k}: {v}\n" for k, v in meta.items()) + ",".join(columns) + "\n"

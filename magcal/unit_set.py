@@ -9,12 +9,13 @@ each unit (one :class:`~magcal.session.Session` per recording) and writes ``set.
 from __future__ import annotations
 
 import json
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import InputError
 from .guidance import SEGMENTS, SIDED_SEGMENTS, Guidance
+from .outputs import safe_name
+from .recording import recording_stem
 from .session import Session, refusal_of, set_document
 
 #: The order the operator walks through the body: proximal to distal, legs first (a lab
@@ -157,19 +158,6 @@ class UnitOutcome:
         return refusal_of(result)
 
 
-def recording_stem(path: Path) -> str:
-    """``rec`` of ``rec.csv`` or ``rec.csv.gz`` (the profile's name, as the command line)."""
-    name = Path(path).name
-    for suffix in (".csv.gz", ".csv"):
-        if name.endswith(suffix):
-            return name[: -len(suffix)]
-    return Path(name).stem
-
-
-def safe_stem(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-") or "unit"
-
-
 def set_entries(outcomes: list[UnitOutcome], profile_names: dict[int, str],
                 athlete_id: str = "") -> list[dict]:
     """The ``set.json`` entries; ``profile_names`` maps an outcome's index to its written
@@ -214,7 +202,7 @@ def export_set(outcomes: list[UnitOutcome], folder: Path, athlete_id: str = "",
         if to_library:
             path = save_to_library(doc, library_root)
         else:
-            stem = safe_stem(recording_stem(outcome.recording) if outcome.recording
+            stem = safe_name(recording_stem(outcome.recording) if outcome.recording
                              else outcome.member.unit_id)
             path = write_profile(doc, folder / f"{stem}.json")
         names[index] = _relative(path, folder)
@@ -227,7 +215,7 @@ def library_set_folder(athlete_id: str, stamp: str, root: Path | None = None) ->
     """Where the app keeps a set exported to the library: ``<data dir>/sets/<stamp>_<athlete>``."""
     from .library import data_dir
 
-    return (root or data_dir() / "sets") / f"{stamp}_{safe_stem(athlete_id or 'athlete')}"
+    return (root or data_dir() / "sets") / f"{stamp}_{safe_name(athlete_id or 'athlete')}"
 
 
 def _relative(path: Path, folder: Path) -> str:

@@ -126,6 +126,7 @@ def run_calibrate(args) -> int:
 def _calibrate_set(args) -> int:
     from ..errors import CalibrationRefused
     from ..outputs import check_writable
+    from ..recording import recording_stem
     from ..session import UnitJob, calibrate_set
 
     if args.jobs < 1:
@@ -135,7 +136,7 @@ def _calibrate_set(args) -> int:
         check_writable(folder, "output folder")
         folder.mkdir()
     set_path = check_writable(folder / "set.json", "profile set")
-    stems = [_stem(path) for path in args.recordings]
+    stems = [recording_stem(path) for path in args.recordings]
     duplicated = sorted({s for s in stems if stems.count(s) > 1})
     if duplicated:
         raise InputError(f"recordings with the same name ({', '.join(duplicated)}) would write "
@@ -156,14 +157,6 @@ def _calibrate_set(args) -> int:
         raise CalibrationRefused(f"{len(refused)} of {len(jobs)} units refused (listed in "
                                  f"{set_path}); the others were written", cause="set-refusals")
     return 0
-
-
-def _stem(path: Path) -> str:
-    name = path.name
-    for suffix in (".csv.gz", ".csv"):
-        if name.endswith(suffix):
-            return name[: -len(suffix)]
-    return path.stem
 
 
 def describe(session) -> str:

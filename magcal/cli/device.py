@@ -10,7 +10,6 @@ names each recording after the unit's id, as the unit says it in the stream or a
 from __future__ import annotations
 
 import queue
-import re
 import signal
 import sys
 import tempfile
@@ -23,6 +22,7 @@ from ..device.emulator import TRANSPORTS, EmulatedUnit
 from ..device.protocols import PROTOCOLS
 from ..device.writer import check_writable, meta_path_for
 from ..errors import InputError
+from ..outputs import safe_name
 from ..sensors import load_sensor
 
 PROGRESS_INTERVAL_S = 0.5
@@ -242,11 +242,6 @@ class RecordingNames:
                 name, k = f"{base}-{k}", k + 1
             self._taken.add(name.lower())
         return self.folder / f"{name}.csv"
-
-
-def safe_name(text: str) -> str:
-    """A file name from a unit id or port: letters, digits, ``.``, ``_``, ``-``."""
-    return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-.") or "unit"
 
 
 def port_name(port: str) -> str:

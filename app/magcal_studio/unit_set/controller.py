@@ -22,7 +22,8 @@ from PySide6.QtCore import QObject, QTimer, Signal
 
 from magcal.device import Acquisition, AcquisitionStats, Samples, sensor_for_protocol
 from magcal.errors import InputError
-from magcal.unit_set import SetMember, safe_stem
+from magcal.outputs import safe_name
+from magcal.unit_set import SetMember
 
 from ..unit import SIMULATED
 from .buffer import LiveBuffer
@@ -185,7 +186,7 @@ class UnitSetController(QObject):
                     **({"side": member.side} if member.side else {}),
                     **({"athlete_id": athlete_id} if athlete_id else {})}
             unit.acquisition.buffer.drain()  # what arrived before belongs to no recording
-            path = folder / f"{safe_stem(member.unit_id)}.csv"
+            path = folder / f"{safe_name(member.unit_id)}.csv"
             unit.acquisition.record_to(path, meta)
             unit.recording_path, unit.recording = path, True
             unit.session.start()
