@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +12,7 @@ from magcal.calibration import METHOD_IDS, Calibration, calibrate, method_info
 from magcal.errors import CalibrationRefused
 from magcal.guidance import Guidance, assess
 from magcal.recording import Recording, load_recording
-from magcal.session import Session
+from magcal.session import PostureView, Session
 from magcal.simulate import SimulationConfig, simulate
 from magcal.validation import ValidationReport
 
@@ -26,14 +26,30 @@ def method_label(method: str) -> str:
 @dataclass
 class SessionResult:
     """Everything the results page shows for one recording: the core session, and its
-    posture view (Figs. 3-5, 3D replay, Table 2)."""
+    posture view (Figs. 3-5, 3D replay, Table 2) once something calibrated."""
 
     session: Session
-    posture_time: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    posture_euler: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (N, 3) deg
-    replay_time: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    replay_matrices: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
-    report: ValidationReport | None = None
+    view: PostureView | None = None
+
+    @property
+    def posture_time(self) -> np.ndarray:
+        return self.view.time if self.view else np.zeros(0)
+
+    @property
+    def posture_euler(self) -> dict[str, np.ndarray]:  # name -> (N, 3) deg
+        return self.view.euler_deg if self.view else {}
+
+    @property
+    def replay_time(self) -> np.ndarray:
+        return self.view.replay_time if self.view else np.zeros(0)
+
+    @property
+    def replay_matrices(self) -> np.ndarray:
+        return self.view.replay_matrices if self.view else np.zeros((0, 3, 3))
+
+    @property
+    def report(self) -> ValidationReport | None:
+        return self.view.report if self.view else None
 
     @property
     def recording(self) -> Recording:
@@ -70,30 +86,32 @@ def live_method1(recording: Recording, progress, cancelled) -> Calibration | Non
         return None
 
 
-def compute_session(path: str | Path, progress, cancelled) -> SessionResult:
-    """Every method on the recording saved at ``path``, then posture. Who and what was
-    calibrated comes from the recording's metadata lines (the recorder writes the session
-    details there), never from whatever the widgets show now."""
+def calibrated_result(path: str | Path, progress, cancelled,
+                      overrides: dict | None = None) -> SessionResult:
+    """Every method on the recording saved at ``path``, then posture when something
+    calibrated. Who and what was calibrated comes from the recording's metadata lines (the
+    recorder writes the session details there) and ``overrides`` (what the operator assigned),
+    never from whatever the widgets show now."""
     progress(2, f"loading {Path(path).name}")
-    session = Session.open(path)
+    session = Session.open(path, overrides)
     session.run(METHOD_IDS, progress=lambda p, text: progress(2 + int(0.8 * p), text),
                 cancelled=cancelled)
-    if not session.calibrations:
-        raise CalibrationRefused(next(iter(session.refusals.values())),
-                                 cause="all-methods-refused")
-    cancelled()
-    progress(85, "estimating posture (Figs. 3-5, Table 2)")
     result = SessionResult(session)
-    add_posture(result)
+    if session.calibrations:
+        cancelled()
+        progress(85, "estimating posture (Figs. 3-5, Table 2)")
+        result.view = session.posture(REPLAY_HZ)
     progress(100, "done")
     return result
 
 
-def add_posture(result: SessionResult) -> None:
-    view = result.session.posture(REPLAY_HZ)
-    result.posture_time, result.posture_euler = view.time, view.euler_deg
-    result.replay_time, result.replay_matrices = view.replay_time, view.replay_matrices
-    result.report = view.report
+def compute_session(path: str | Path, progress, cancelled) -> SessionResult:
+    """:func:`calibrated_result`, refused as a whole when every method was refused."""
+    result = calibrated_result(path, progress, cancelled)
+    if not result.calibrations:
+        raise CalibrationRefused(next(iter(result.refusals.values())),
+                                 cause="all-methods-refused")
+    return result
 
 
 def validate_recording(path: str | Path, session: Session, progress,

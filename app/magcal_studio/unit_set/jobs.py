@@ -6,10 +6,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from magcal.calibration import METHOD_IDS, Calibration
+from magcal.calibration import Calibration
 from magcal.device import Samples
 from magcal.guidance import Guidance, assess
-from magcal.session import Session
 
 from .. import tasks
 from .buffer import recording_of
@@ -33,14 +32,4 @@ def compute_unit(path: str | Path, overrides: dict, progress, cancelled) -> task
     result too (the summary shows each refusal); a file that cannot be read raises.
     ``overrides`` (unit id, segment) are the operator's assignment, which wins over the
     recording's metadata lines."""
-    progress(2, f"loading {Path(path).name}")
-    session = Session.open(path, overrides)
-    session.run(METHOD_IDS, progress=lambda p, text: progress(2 + int(0.8 * p), text),
-                cancelled=cancelled)
-    result = tasks.SessionResult(session)
-    if session.calibrations:
-        cancelled()
-        progress(85, "estimating posture")
-        tasks.add_posture(result)
-    progress(100, "done")
-    return result
+    return tasks.calibrated_result(path, progress, cancelled, overrides)
