@@ -417,14 +417,19 @@ def calibrate_set(jobs: list[UnitJob], set_path: Path, workers: int = 1) -> dict
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
 
-    from .outputs import write_atomic
-    from .serialise import jsonable
-
     if workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=get_context("spawn")) as pool:
             entries = list(pool.map(calibrate_unit, jobs))
     else:
         entries = [calibrate_unit(job) for job in jobs]
+    return write_set(set_path, entries)
+
+
+def write_set(set_path: Path, entries: list[dict]) -> dict:
+    """Write the ``set.json`` of these entries (see :func:`set_document`); returns it."""
+    from .outputs import write_atomic
+    from .serialise import jsonable
+
     doc = set_document(entries)
     write_atomic(set_path, json.dumps(jsonable(doc), indent=2) + "\n")
     return doc

@@ -3,7 +3,7 @@ operator walks through the segments, which units still need motion, and exportin
 
 The desktop app's set window is a view over this module; :mod:`magcal.session` calibrates
 each unit (one :class:`~magcal.session.Session` per recording) and writes ``set.json``
-(CONTRACTS.md 3) with :func:`magcal.session.set_document`.
+(CONTRACTS.md 3) with :func:`magcal.session.write_set`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from .errors import InputError
 from .guidance import SEGMENTS, SIDED_SEGMENTS, Guidance
 from .outputs import safe_name
 from .recording import recording_stem
-from .session import Session, refusal_of, set_document
+from .session import VERDICT_RANK, Session, refusal_of, write_set
 
 #: The order the operator walks through the body: proximal to distal, legs first (a lab
 #: straps the pelvis and legs first), left before right.
@@ -127,7 +127,7 @@ class UnitOutcome:
         """The result the summary shows: the recommended one, else the best-graded one."""
         if not self.session or not self.session.results:
             return None
-        rank = {"pass": 0, "warn": 1, "fail": 2, "refused": 3}
+        rank = {**VERDICT_RANK, "refused": len(VERDICT_RANK)}
         method = self.method or min(self.session.results,
                                     key=lambda m: rank[self.session.results[m].verdict])
         return self.session.results[method]
@@ -183,9 +183,8 @@ def export_set(outcomes: list[UnitOutcome], folder: Path, athlete_id: str = "",
     ``set.json`` points to them there. Units without a profile are listed with their cause.
     Nothing is written when the folder cannot be (InputError, found first)."""
     from .library import save_to_library
-    from .outputs import check_writable, write_atomic
+    from .outputs import check_writable
     from .profile import write_profile
-    from .serialise import jsonable
 
     folder = Path(folder)
     try:
@@ -206,9 +205,7 @@ def export_set(outcomes: list[UnitOutcome], folder: Path, athlete_id: str = "",
                              else outcome.member.unit_id)
             path = write_profile(doc, folder / f"{stem}.json")
         names[index] = _relative(path, folder)
-    doc = set_document(set_entries(outcomes, names, athlete_id))
-    write_atomic(set_path, json.dumps(jsonable(doc), indent=2) + "\n")
-    return doc
+    return write_set(set_path, set_entries(outcomes, names, athlete_id))
 
 
 def library_set_folder(athlete_id: str, stamp: str, root: Path | None = None) -> Path:
