@@ -28,7 +28,6 @@ MIN_SAMPLES = 200
 #: fit starts within a few percent; the paper's nominal values can be 2x off.
 INIT_SIGMA_REL = {"auto": 0.1, "nominal": 0.5}
 METHODS = METHOD_IDS  # command-line ids, in the table's order
-METHOD_NAMES = {m.id: m.name for m in METHOD_TABLE}  # profile names by id
 
 
 @dataclass(frozen=True)
@@ -115,5 +114,5 @@ def _rejected_samples(result: Calibration) -> int:
 
 
 __all__ = ["calibrate", "prepare", "judge", "Check", "Preparation", "Calibration", "KondoSettings",
-           "RefinedSettings", "METHODS", "METHOD_IDS", "METHOD_TABLE", "METHOD_NAMES", "MethodInfo",
+           "RefinedSettings", "METHODS", "METHOD_IDS", "METHOD_TABLE", "MethodInfo",
            "method_info", "MIN_SAMPLES"]
