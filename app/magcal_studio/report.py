@@ -65,15 +65,14 @@ def table1_html(result: tasks.SessionResult) -> str:
 
 
 def verdicts_html(result: tasks.SessionResult) -> str:
+    """Each method's checks, as the Quality tab and the command line show them."""
     rows = []
-    for method, cal in result.calibrations.items():
-        label = tasks.method_label(method)
-        rows.append([label, "overall", str(cal.quality.get("verdict", "-")), ""])
-        for check in cal.quality.get("checks", []):
-            rows.append(["", check.get("name", ""), check.get("verdict", ""),
-                         check.get("message", "")])
-    rows += [[tasks.method_label(m), "refused", "fail", reason]
-             for m, reason in result.refusals.items()]
+    for outcome in result.session.results.values():
+        if outcome.calibration is None:
+            rows.append([outcome.info.label, "refused", "fail", outcome.refusal])
+            continue
+        rows.append([outcome.info.label, "overall", outcome.verdict, ""])
+        rows += [["", c["name"], c["verdict"], c["message"]] for c in outcome.checks]
     return table_html(["method", "check", "verdict", "why"], rows)
 
 

@@ -160,7 +160,7 @@ def _calibrate_set(args) -> int:
 
 
 def describe(session) -> str:
-    """Table 1 for the methods run, each method's checks, verdict and the recommendation."""
+    """Table 1 for the methods run, then each method's checks and verdict."""
     columns = {m: r.info.label for m, r in session.results.items() if r.calibration}
     lines = [table1_text(session.table1(), columns), ""]
     for result in session.results.values():
