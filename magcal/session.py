@@ -175,6 +175,17 @@ class Session:
                                 elapsed_s=time.perf_counter() - started)
         return MethodResult(info, calibration, elapsed_s=time.perf_counter() - started)
 
+    def motion_refusal(self) -> CalibrationRefused | None:
+        """Why no method can calibrate this recording (pure rest, rotation about one axis,
+        the field in one plane: the motion check's message with cause and remedy), or None.
+        Checked once, before any method: a refused recording gets this refusal from every
+        method, so the command line, the app and its report refuse it alike."""
+        try:
+            self._preparation()
+        except CalibrationRefused as refused:
+            return refused
+        return None
+
     def _preparation(self) -> Preparation:
         if self._prepared is None:
             try:

@@ -16,6 +16,7 @@ from ..recording import Recording
 from ..sensors import SensorDescription, load_sensor
 from .ellipsoid import ellipsoid_calibration
 from .excitation import check_conditioning, check_excitation
+from .gyro_bias import GyroBias, estimate_gyro_bias, still_samples
 from .kondo import KondoSettings, run_kondo
 from .methods import METHOD_IDS, METHOD_TABLE, MethodInfo, method_info
 from .model import Calibration
@@ -33,20 +34,25 @@ METHODS = METHOD_IDS  # command-line ids, in the table's order
 @dataclass(frozen=True)
 class Preparation:
     """What every method shares for one recording: motion numbers, excitation, the
-    ellipsoid fit (the start of the iterative methods)."""
+    ellipsoid fit (the start of the iterative methods), the gyro bias the paper's methods
+    have subtracted (:mod:`.gyro_bias`; their model has none)."""
 
     motion: dict
     excitation: dict
     ellipsoid: Calibration
     span: tuple[int, int]  # samples the paper's filters use (long rest at the ends left out)
+    gyro_bias: GyroBias
 
 
 def prepare(recording: Recording) -> Preparation:
-    """Check the motion (CalibrationRefused when degenerate) and fit the ellipsoid once."""
+    """Check the motion (CalibrationRefused when it cannot calibrate: rest, one axis, one
+    plane), fit the ellipsoid and estimate the gyro bias, once."""
     recording.require_samples(MIN_SAMPLES, "calibration")
-    excitation = check_excitation(recording)
-    return Preparation(motion_numbers(recording), excitation,
-                       ellipsoid_calibration(recording.mag), motion_span(recording))
+    still = still_samples(recording)
+    excitation = check_excitation(recording, still)
+    ellipsoid = ellipsoid_calibration(recording.mag)
+    return Preparation(motion_numbers(recording), excitation, ellipsoid, motion_span(recording),
+                       estimate_gyro_bias(recording, ellipsoid, still))
 
 
 def calibrate(recording: Recording, method: str = "2", init: str = "auto",
@@ -99,12 +105,20 @@ def _paper_method(recording, method, init, sensor, settings, prepared) -> Calibr
     else:
         desc = sensor if isinstance(sensor, SensorDescription) else load_sensor(sensor)
         sensitivity0, offset0 = desc.nominal_sensitivity, desc.nominal_offset
+    bias = prepared.gyro_bias
+    recording = bias.removed_from(recording)
     if prepared.span != (0, len(recording)):
         recording = recording.slice(*prepared.span)
-    return run_kondo(recording, method, sensitivity0, offset0, init=init,
-                     init_sigma_rel=INIT_SIGMA_REL[init], far_start=init == "nominal",
-                     settings=settings if isinstance(settings, KondoSettings)
-                     else KondoSettings())
+    result = run_kondo(recording, method, sensitivity0, offset0, init=init,
+                       init_sigma_rel=INIT_SIGMA_REL[init], far_start=init == "nominal",
+                       settings=settings if isinstance(settings, KondoSettings)
+                       else KondoSettings())
+    result.gyro_bias_rad_s = bias.rad_s.copy()  # estimated beforehand, beyond the paper
+    result.uncertainty["gyro_bias_rad_s"] = bias.sigma_rad_s.tolist()
+    result.uncertainty["gyro_bias_deg_s"] = np.degrees(bias.sigma_rad_s).tolist()
+    result.diagnostics["gyro_bias"] = {"source": bias.source, "still_s": bias.still_s,
+                                       **bias.diagnostics}
+    return result
 
 
 def _rejected_samples(result: Calibration) -> int:

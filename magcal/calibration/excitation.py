@@ -4,9 +4,12 @@ cause and the motion that would fix it.
 Before estimating (:func:`check_excitation`, every method):
 
 - **rotation seen**: at least ``MIN_TOTAL_ROTATION_DEG`` of gyro rotation (PX4 refuses below
-  0.5 rad), about at least two independent axes. Rotation about one axis only leaves the
-  offset and gain along that axis (and the alignment about it) unobservable; an ellipsoid fit
-  then sees only a circle.
+  0.5 rad), about at least two independent axes. Rotation is counted outside the still
+  stretches, with the gyro's reading there (its bias) subtracted: a gyro at rest reads its
+  bias plus noise, 1 deg/s is 60 deg a minute, and a pure-rest recording once passed this
+  check and left the methods to diverge or fit an ellipsoid to noise. Rotation about one
+  axis only leaves the offset and gain along that axis (and the alignment about it)
+  unobservable; an ellipsoid fit then sees only a circle.
 - **field-direction coverage**: the raw readings must not lie in one plane (a circle of the
   ellipsoid): the offset and gain across that plane would be unobservable.
 
@@ -35,20 +38,26 @@ FIX_MOTION = ("rotate the segment back and forth about all three axes (also tilt
               "and sideways)")
 
 
-def excitation_summary(recording: Recording) -> dict:
-    """The numbers the checks judge, for the profile's quality section."""
+def excitation_summary(recording: Recording, still: np.ndarray | None = None) -> dict:
+    """The numbers the checks judge, for the profile's quality section. ``still``: samples
+    at rest (:func:`magcal.calibration.gyro_bias.still_samples`), whose mean gyro is taken
+    as its bias and where no rotation is counted."""
+    still = np.zeros(len(recording), bool) if still is None else still
+    moved = recording.slice(0)
+    if still.any():
+        moved.gyr = recording.gyr - recording.gyr[still].mean(axis=0)
     dt = np.diff(recording.time)
-    spread = rotation_axis_spread(recording)
+    spread = rotation_axis_spread(moved)
     field = np.sqrt(np.clip(np.linalg.eigvalsh(np.cov(recording.mag.T)), 0.0, None))
-    rotation = np.sum(np.linalg.norm(recording.gyr[1:], axis=1) * dt)
+    rotation = np.sum(np.linalg.norm(moved.gyr[1:], axis=1) * dt * ~still[1:])
     axes = int(np.sum(spread >= MIN_SECOND_AXIS_RATIO * spread[0])) if spread[0] > 0 else 0
     return {"total_rotation_deg": float(np.degrees(rotation)), "rotation_axes_seen": axes,
             "field_thickness": float(field[0] / field[-1]) if field[-1] > 0 else 0.0}
 
 
-def check_excitation(recording: Recording) -> dict:
+def check_excitation(recording: Recording, still: np.ndarray | None = None) -> dict:
     """Refuse degenerate motion (CalibrationRefused, exit 3); returns :func:`excitation_summary`."""
-    summary = excitation_summary(recording)
+    summary = excitation_summary(recording, still)
     if summary["total_rotation_deg"] < MIN_TOTAL_ROTATION_DEG:
         raise CalibrationRefused(
             f"the segment hardly moved ({summary['total_rotation_deg']:.0f} deg of rotation in "
