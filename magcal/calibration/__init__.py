@@ -114,8 +114,10 @@ def _paper_method(recording, method, init, sensor, settings, prepared) -> Calibr
                        settings=settings if isinstance(settings, KondoSettings)
                        else KondoSettings())
     result.gyro_bias_rad_s = bias.rad_s.copy()  # estimated beforehand, beyond the paper
-    result.uncertainty["gyro_bias_rad_s"] = bias.sigma_rad_s.tolist()
-    result.uncertainty["gyro_bias_deg_s"] = np.degrees(bias.sigma_rad_s).tolist()
+    result.time_offset_s = bias.lag_s
+    result.uncertainty.update(gyro_bias_rad_s=bias.sigma_rad_s.tolist(),
+                              gyro_bias_deg_s=np.degrees(bias.sigma_rad_s).tolist(),
+                              time_offset_s=bias.lag_sigma_s)
     result.diagnostics["gyro_bias"] = {"source": bias.source, "still_s": bias.still_s,
                                        **bias.diagnostics}
     return result

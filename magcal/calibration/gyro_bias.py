@@ -20,6 +20,12 @@ estimated here and subtracted from the gyro before they run:
   weights per window), and the field corrected by ``K`` and the gyro by ``b`` between rounds.
 - **Both**: the two estimates combined by their covariances; when they disagree beyond
   chance the still stretches held a slow turn, and the motion's estimate is kept alone.
+
+The lag found with it, when beyond ``LAG_SIGNIFICANT`` of its sigmas, is applied too
+(:meth:`GyroBias.removed_from` delays the gyro by it):
+interpolated phone magnetometers trail the gyro by 10-35 ms, which the paper's model cannot
+represent either (on distorted copies of the Nexus 5 recordings it kept method 2 1.2-1.4 deg
+above its model's floor; ``benchmarks/bench_gyro_bias.py``).
 """
 
 from __future__ import annotations
@@ -37,7 +43,11 @@ STILL_WINDOW_S = 0.5
 STILL_NOISE_FACTOR = 3.0  # a still window's spread is within this many noise sigmas
 MIN_STILL_S = 1.0  # still stretches shorter than this in total are not used
 STILL_FLOOR_RAD_S = np.radians(0.02)  # what hand tremor or a creeping turn may add (1 sigma)
-WINDOW_S = 1.0
+WINDOW_S = 0.5
+OVERLAP = 8  # windows starting within one window's length
+#: Variance factor for the overlap: a reading shared by two windows enters both residuals.
+OVERLAP_VARIANCE = 2.0
+LAG_SIGNIFICANT = 3.0  # a lag is applied when beyond this many of its sigmas
 ROUNDS = 3
 HUBER = 2.0  # residual norm (in robust sigmas) beyond which a window is down-weighted
 #: Prior 1-sigma of the unknowns the motion may leave undetermined: bias (rad/s), the
@@ -48,18 +58,24 @@ CONSISTENT_CHI2 = 16.3  # chi-square, 3 dof, p = 0.001
 
 @dataclass(frozen=True)
 class GyroBias:
-    """A gyro bias estimate (rad/s, body frame) with its 1-sigma and where it came from."""
+    """A gyro bias estimate (rad/s, body frame) with its 1-sigma and where it came from, and
+    the magnetometer's lag behind the gyro (s; from the motion, else 0)."""
 
     rad_s: np.ndarray
     sigma_rad_s: np.ndarray
     source: str  # "still", "motion", "still and motion"
     still_s: float = 0.0
+    lag_s: float = 0.0
+    lag_sigma_s: float = 0.0
     diagnostics: dict = field(default_factory=dict)
 
     def removed_from(self, recording: Recording) -> Recording:
-        """The recording with this bias subtracted from its gyro (a copy)."""
+        """The recording with this bias subtracted from its gyro, and the gyro delayed by the
+        lag so that it turns with the magnetometer (a copy)."""
         out = recording.slice(0)
-        out.gyr = recording.gyr - self.rad_s
+        t = recording.time
+        out.gyr = np.column_stack([np.interp(t - self.lag_s, t, axis)
+                                   for axis in recording.gyr.T]) - self.rad_s
         return out
 
 
@@ -99,32 +115,37 @@ def estimate_gyro_bias(recording: Recording, start: Calibration,
     still_s = float(np.count_nonzero(still) * recording.sample_period)
     at_rest = still_bias(recording, still)
     moving, info = motion_bias(recording, start)
+    lag = (info.get("lag_s", 0.0), info.get("lag_sigma_s", 0.0))
+    if abs(lag[0]) <= LAG_SIGNIFICANT * lag[1]:
+        lag = (0.0, lag[1])  # not resolved: the recording's own timing is kept
     if at_rest is None:
-        return _bias(moving, "motion", still_s, info)
+        return _bias(moving, "motion", still_s, lag, info)
     if moving is None:
-        return _bias(at_rest, "still", still_s, info)
+        return _bias(at_rest, "still", still_s, lag, info)
     difference = at_rest[0] - moving[0]
     info["still_vs_motion_chi2"] = float(
         difference @ np.linalg.solve(at_rest[1] + moving[1], difference))
     if info["still_vs_motion_chi2"] > CONSISTENT_CHI2:
-        return _bias(moving, "motion", still_s, info)
+        return _bias(moving, "motion", still_s, lag, info)
     information = np.linalg.inv(at_rest[1]) + np.linalg.inv(moving[1])
     cov = np.linalg.inv(information)
     value = cov @ (np.linalg.solve(at_rest[1], at_rest[0]) + np.linalg.solve(moving[1], moving[0]))
-    return _bias((value, cov), "still and motion", still_s, info)
+    return _bias((value, cov), "still and motion", still_s, lag, info)
 
 
-def _bias(estimate, source, still_s, info) -> GyroBias:
+def _bias(estimate, source, still_s, lag, info) -> GyroBias:
     value, cov = estimate
-    return GyroBias(np.asarray(value, float), np.sqrt(np.diag(cov)), source, still_s, info)
+    return GyroBias(np.asarray(value, float), np.sqrt(np.diag(cov)), source, still_s,
+                    float(lag[0]), float(lag[1]), info)
 
 
 def motion_bias(recording: Recording, start: Calibration
                 ) -> tuple[tuple[np.ndarray, np.ndarray] | None, dict]:
     """Bias and covariance from the field turning as the gyro says (see the module text);
-    None when the recording has fewer than three windows."""
+    None when the recording has fewer than three windows. The info holds the lag found
+    with it (``lag_s``, ``lag_sigma_s``) and the robust fit's numbers."""
     starts, stops = _windows(recording)
-    if len(starts) < 3:
+    if len(starts) < 3 * OVERLAP:
         return None, {"windows": len(starts)}
     m = start.apply(recording.mag)
     m /= np.nanmedian(np.linalg.norm(m, axis=1))
@@ -139,22 +160,26 @@ def motion_bias(recording: Recording, start: Calibration
         lag = step[12]
         m = m @ np.linalg.inv(np.eye(3) + step[3:12].reshape(3, 3)).T
     info = {"windows": len(starts), "windows_down_weighted": int(np.sum(weights < 1.0)),
-            "residual_sigma": float(scale), "lag_s": float(lag)}
+            "residual_sigma": float(scale), "lag_s": float(lag),
+            "lag_sigma_s": float(np.sqrt(cov[12, 12]))}
     return (bias, cov[:3, :3]), info
 
 
 def _windows(recording: Recording) -> tuple[np.ndarray, np.ndarray]:
-    """Start and stop samples of consecutive windows of about ``WINDOW_S`` whose ends both
-    hold a field reading (a lower-rate magnetometer leaves rows without one)."""
+    """Start and stop samples of windows of about ``WINDOW_S`` whose ends both hold a field
+    reading (a lower-rate magnetometer leaves rows without one), ``OVERLAP`` of them
+    starting within each window's length: every reading is the end of one window and the
+    start of another, where consecutive windows alone would use two readings a window."""
     rows = np.flatnonzero(np.isfinite(recording.mag).all(axis=1))
     if len(rows) < 2:
         return np.zeros(0, int), np.zeros(0, int)
-    edges = [rows[0]]
-    for row in rows[1:]:
-        if recording.time[row] - recording.time[edges[-1]] >= WINDOW_S:
-            edges.append(row)
-    edges = np.asarray(edges)
-    return edges[:-1], edges[1:]
+    times = recording.time[rows]
+    stop_at = np.searchsorted(times, times + WINDOW_S)
+    per_window = max(1, int(np.median(stop_at[stop_at < len(rows)] - np.flatnonzero(
+        stop_at < len(rows)))) if np.any(stop_at < len(rows)) else 1)
+    first = np.arange(0, len(rows), max(1, per_window // OVERLAP))
+    first = first[stop_at[first] < len(rows)]
+    return rows[first], rows[stop_at[first]]
 
 
 def _propagators(rates, dt, starts, stops):
@@ -205,7 +230,7 @@ def _robust_solve(jac, resid, rounds: int = 4):
         norm = np.linalg.norm(after.reshape(-1, 3), axis=1) / (scale * np.sqrt(3.0))
         weights = np.minimum(1.0, HUBER / np.maximum(norm, 1e-12))
     step, cov = _solve(flat_j, flat_r, np.repeat(weights, 3), prior, scale)
-    return step, cov, weights, scale
+    return step, OVERLAP_VARIANCE * cov, weights, scale
 
 
 def _solve(jac, resid, row_weights, prior, scale):

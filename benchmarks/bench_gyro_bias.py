@@ -1,0 +1,244 @@
+"""The paper's methods through a MEMS gyro bias (issue 18, items 2 and 5).
+
+    python benchmarks/bench_gyro_bias.py [--quick]
+
+Tables:
+1. simulated recordings, paper and hard scenarios, 0-2 deg/s of bias about a random axis, at
+   50, 100 and 200 Hz, with the simulator's 3 s still start and without any still stretch:
+   median direction error (deg) of methods 1 and 2 against the truth with the bias estimated
+   and removed (as they run now) and without (the paper's model as printed), refusals, and the
+   error of the estimated bias (deg/s, norm of estimated minus applied);
+2. every real calibration recording in the shared data and its 20, 25 and 30 s cuts, with
+   1.5 deg/s added to the gyro about x, y or z: refusals of methods 1 and 2, the direction
+   difference to the same method on the recording without the added bias, and how well the
+   added bias is found (the estimate's change against the 1.5 deg/s added);
+3. distorted real copies (benchmarks/_worlds.py: a real recording calibrated by the refined
+   method, then a known soft iron, offset and misalignment applied to its field in counts):
+   method 2 against its model's floor (the best diagonal-gain, offset and rotation model of
+   the true distortion, fitted over the sphere) and against the ellipsoid fit.
+Real data: BROAD (Laidig et al. 2021, CC BY 4.0); Inria smartphone benchmark (Michel et al.
+2017, CeCILL 2.1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+from _data import shared_data_dir  # benchmarks/_data.py: the one data locator
+from _worlds import real_sources, real_worlds
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from magcal.accuracy import direction_errors_deg
+from magcal.calibration import calibrate, prepare
+from magcal.calibration.gyro_bias import GyroBias
+from magcal.calibration.model import Calibration
+from magcal.errors import CalibrationRefused
+from magcal.geometry import angle_between_deg, fibonacci_sphere
+from magcal.recording import load_recording
+from magcal.simulate import SCENARIOS, cut, simulate
+
+BIASES_DEG_S = (0.0, 0.5, 1.0, 1.5, 2.0)
+RATES = (50.0, 100.0, 200.0)
+ADDED_DEG_S = 1.5
+CUTS_S = (20.0, 25.0, 30.0)
+PAPER = ("1", "2")
+
+
+def run(recording, method, prepared=None):
+    try:
+        return calibrate(recording, method, prepared=prepared), None
+    except CalibrationRefused as refused:
+        return None, refused
+
+
+def median_deg(estimate: Calibration, truth: Calibration) -> float:
+    return float(np.median(direction_errors_deg(estimate, truth)))
+
+
+def without_removal(prepared):
+    """The preparation with a zero bias: the paper's methods as printed."""
+    zero = GyroBias(np.zeros(3), np.zeros(3), "none")
+    return replace(prepared, gyro_bias=zero)
+
+
+def random_axis(rng) -> np.ndarray:
+    axis = rng.normal(size=3)
+    return axis / np.linalg.norm(axis)
+
+
+def cell(errors: list, refused: int) -> str:
+    shown = f"{np.median(errors):.3f} [{np.max(errors):.3f}]" if errors else "-"
+    return f"{shown:>16}{refused:>4}"
+
+
+def simulated(seeds: int, duration: float) -> None:
+    print(f"1. Simulated, {seeds} seeds per row, {duration:.0f} s; direction error (deg) vs "
+          "truth, median [worst] over seeds, refusals; bias error: |estimated - applied| "
+          "(deg/s), median [worst]")
+    print(f"{'scenario':9}{'still':>6}{'Hz':>5}{'bias':>6} {'method':8}"
+          f"{'bias removed':>16}{'ref':>4}{'paper as printed':>18}{'ref':>4}"
+          f"{'bias error':>16}")
+    rng = np.random.default_rng(18)
+    for scenario in SCENARIOS:
+        for still_s in (3.0, 0.0):
+            for rate in RATES:
+                for bias in BIASES_DEG_S:
+                    rows = {m: ([], 0, [], 0) for m in PAPER}
+                    bias_errors = []
+                    for seed in range(seeds):
+                        applied = bias * random_axis(rng)
+                        config = replace(SCENARIOS[scenario], duration_s=duration,
+                                         rate_hz=rate, still_s=still_s,
+                                         gyro_bias_deg_s=tuple(applied))
+                        recording, truth = simulate(config, seed=seed)
+                        true = Calibration("truth", truth.offset, truth.soft_iron,
+                                           truth.alignment)
+                        prepared = prepare(recording)
+                        bias_errors.append(float(np.linalg.norm(
+                            np.degrees(prepared.gyro_bias.rad_s) - applied)))
+                        for m in PAPER:
+                            now, now_ref, printed, printed_ref = rows[m]
+                            result, _ = run(recording, m, prepared)
+                            old, _ = run(recording, m, without_removal(prepared))
+                            rows[m] = (now + ([median_deg(result, true)] if result else []),
+                                       now_ref + (result is None),
+                                       printed + ([median_deg(old, true)] if old else []),
+                                       printed_ref + (old is None))
+                    for m in PAPER:
+                        now, now_ref, printed, printed_ref = rows[m]
+                        errors = f"{np.median(bias_errors):.3f} [{np.max(bias_errors):.3f}]"
+                        print(f"{scenario:9}{still_s:>5.0f}s{rate:>5.0f}{bias:>6.1f} "
+                              f"method {m} {cell(now, now_ref)}  {cell(printed, printed_ref)}"
+                              f"{errors:>16}", flush=True)
+
+
+def with_added_bias(recording, axis: int):
+    out = recording.slice(0)
+    out.gyr = recording.gyr + np.radians(ADDED_DEG_S) * np.eye(3)[axis]
+    return out
+
+
+def cuts(recording, starts: int):
+    """20-30 s cuts at ``starts`` evenly spread starts."""
+    out = {}
+    for length in CUTS_S:
+        if length >= recording.duration:
+            continue
+        for start in np.linspace(0.0, recording.duration - length, starts):
+            out[f"{length:.0f} s from {start:.0f} s"] = cut(recording, float(start), length)
+    return out
+
+
+def real(starts: int, quick: bool) -> None:
+    sources = real_sources()
+    if quick:
+        sources = sources[:2]
+    print(f"\n2. Real calibration recordings ({len(sources)}) and their cuts "
+          f"({', '.join(f'{c:.0f}' for c in CUTS_S)} s at {starts} starts), "
+          f"{ADDED_DEG_S} deg/s added about x, y or z (in turn)")
+    print(f"{'recording':42}{'cases':>6} {'method':9}{'refused':>8}{'diff to no added bias':>24}"
+          f"{'added bias found (deg/s)':>27}")
+    totals = {m: [0, 0] for m in PAPER}
+    for path in sources:
+        recording = load_recording(path)
+        variants = {"as recorded": recording, **cuts(recording, starts)}
+        diffs = {m: [] for m in PAPER}
+        refused = {m: 0 for m in PAPER}
+        found, cases = [], 0
+        for index, (name, variant) in enumerate(variants.items()):
+            axis = index % 3
+            base_prep = prepare(variant)
+            biased = with_added_bias(variant, axis)
+            prepared = prepare(biased)
+            found.append(np.degrees(prepared.gyro_bias.rad_s - base_prep.gyro_bias.rad_s)[axis])
+            cases += 1
+            for m in PAPER:
+                base, _ = run(variant, m, base_prep)
+                result, why = run(biased, m, prepared)
+                refused[m] += result is None
+                if why:
+                    print(f"   refused: {path.name} {name} +x/y/z {axis} method {m}: {why}")
+                if result and base:
+                    diffs[m].append(float(np.median(angle_between_deg(
+                        result.apply(variant.mag), base.apply(variant.mag)))))
+        for m in PAPER:
+            totals[m][0] += cases
+            totals[m][1] += refused[m]
+            spread = (f"{np.median(diffs[m]):.3f} [{np.max(diffs[m]):.3f}]" if diffs[m]
+                      else "-")
+            print(f"{path.name.removesuffix('.csv.gz'):42}{cases:>6} method {m} {refused[m]:>8}"
+                  f"{spread:>24}{np.min(found):>13.3f} - {np.max(found):.3f}", flush=True)
+    for m in PAPER:
+        print(f"method {m}: {totals[m][1]} refusals in {totals[m][0]} real recordings and cuts "
+              f"with {ADDED_DEG_S} deg/s added")
+
+
+def model_floor_deg(truth: Calibration) -> float:
+    """Median direction error of the best calibration method 2's model can express for this
+    truth (diagonal gains, offset, rotation), fitted over the sphere."""
+    field = fibonacci_sphere(500)
+    raw = truth.raw_from_body(field) - truth.offset
+
+    def residual(x):
+        mapped = raw @ (Rotation.from_rotvec(x[3:]).as_matrix() @ np.diag(np.exp(-x[:3]))).T
+        mapped /= np.linalg.norm(mapped, axis=1, keepdims=True)
+        return (mapped - field).ravel()
+
+    start = np.concatenate([np.log(np.abs(np.diag(truth.soft_iron))), np.zeros(3)])
+    x = least_squares(residual, start).x
+    model = Calibration("floor", truth.offset, np.diag(np.exp(x[:3])),
+                        Rotation.from_rotvec(x[3:]).as_matrix())
+    return median_deg(model, truth)
+
+
+def distorted(copies: int, quick: bool) -> None:
+    worlds = real_worlds(copies=copies, cut_s=24.0)
+    if quick:
+        worlds = worlds[:6]
+    print(f"\n3. Distorted real copies ({len(worlds)}: {copies} of each real recording and of a "
+          "24 s cut), median direction error (deg) vs the applied truth")
+    print(f"{'world':46}{'floor':>7}{'method 2':>10}{'- floor':>9}{'ellipsoid':>11}"
+          f"{'m2 +1.5 deg/s':>15}")
+    excess, versus = [], []
+    for world in worlds:
+        floor = model_floor_deg(world.truth)
+        method2, _ = run(world.recording, "2")
+        ellipsoid, _ = run(world.recording, "ellipsoid")
+        biased, _ = run(with_added_bias(world.recording, 2), "2")
+        e2 = median_deg(method2, world.truth) if method2 else np.nan
+        ee = median_deg(ellipsoid, world.truth) if ellipsoid else np.nan
+        eb = median_deg(biased, world.truth) if biased else np.nan
+        excess.append(e2 - floor)
+        versus.append(e2 - ee)
+        print(f"{world.name:46}{floor:>7.2f}{e2:>10.2f}{e2 - floor:>9.2f}{ee:>11.2f}"
+              f"{eb:>15.2f}", flush=True)
+    excess, versus = np.array(excess), np.array(versus)
+    print(f"method 2 - floor: median {np.nanmedian(excess):.2f}, worst {np.nanmax(excess):.2f} "
+          f"deg; within 0.3 deg in {np.sum(excess <= 0.3)} of {len(excess)}; worse than the "
+          f"ellipsoid in {np.sum(versus > 0)} (worst by {np.nanmax(versus):.2f} deg); "
+          f"refused {np.sum(np.isnan(excess))}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true",
+                        help="1 seed of 20 s, 2 real recordings, 6 distorted copies")
+    args = parser.parse_args()
+    started = time.perf_counter()
+    simulated(1 if args.quick else 3, 20.0 if args.quick else 40.0)
+    if shared_data_dir().is_dir():
+        real(1 if args.quick else 2, args.quick)
+        distorted(1 if args.quick else 2, args.quick)
+    else:
+        print(f"\nreal recordings not found at {shared_data_dir()} (set MAGCAL_SHARED_DATA)",
+              file=sys.stderr)
+    print(f"\n({time.perf_counter() - started:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
