@@ -13,13 +13,16 @@ estimated here and subtracted from the gyro before they run:
   ``t0`` to ``t1``, with ``Phi`` the rotation integrated from the measured rate, to first order
   ``m(t1) - Phi m(t0) = -[m(t1) x] Psi b``, ``Psi`` the integral of the rotation from each
   instant to ``t1`` (from the gyro alone): linear least squares in ``b``. The ellipsoid start
-  leaves the field rotated (misalignment) and slightly distorted (soft iron); a general
-  first-order correction ``K`` (``m_start = (I + K) m``) adds ``K m(t1) - Phi K m(t0)``, and a
-  magnetometer lag ``tau`` adds ``-tau (m'(t1) - Phi m'(t0))``; both are estimated with ``b``
-  (13 unknowns, weak priors for what the motion leaves undetermined), robustly (Huber
-  weights per window), and the field corrected by ``K`` and the gyro by ``b`` between rounds.
-- **Both**: the two estimates combined by their covariances; when they disagree beyond
-  chance the still stretches held a slow turn, and the motion's estimate is kept alone.
+  leaves the field rotated (misalignment), distorted (soft iron) and, from a motion that
+  covers part of the sphere only, off centre (10-20 deg off on short swings): a general
+  first-order correction ``m_start = (I + K) m + c`` adds ``K m(t1) - Phi K m(t0) +
+  (I - Phi) c``, and a magnetometer lag ``tau`` adds ``-tau (m'(t1) - Phi m'(t0))``; all are
+  estimated with ``b`` (16 unknowns, weak priors for what the motion leaves undetermined),
+  robustly (Huber weights per window), and the field corrected by ``K, c`` and the gyro by
+  ``b`` between rounds (Gauss-Newton) until the bias settles.
+- **Both**: the two estimates combined by their covariances. When they disagree beyond
+  chance the still stretches are kept alone: their error is bounded by the stillness test
+  (a turn the magnetometer cannot see within its noise), the motion's by nothing.
 
 The lag found with it, when beyond ``LAG_SIGNIFICANT`` of its sigmas, is applied too
 (:meth:`GyroBias.removed_from` delays the gyro by it):
@@ -48,11 +51,13 @@ OVERLAP = 8  # windows starting within one window's length
 #: Variance factor for the overlap: a reading shared by two windows enters both residuals.
 OVERLAP_VARIANCE = 2.0
 LAG_SIGNIFICANT = 3.0  # a lag is applied when beyond this many of its sigmas
-ROUNDS = 3
+MAX_ROUNDS = 8
+SETTLED_RAD_S = np.radians(0.002)  # a round that moves the bias less than this ends them
 HUBER = 2.0  # residual norm (in robust sigmas) beyond which a window is down-weighted
 #: Prior 1-sigma of the unknowns the motion may leave undetermined: bias (rad/s), the
-#: start's first-order distortion K, lag (s).
-PRIOR_SIGMA = (np.radians(10.0), 0.1, 0.1)
+#: start's first-order distortion K and offset c (field units), lag (s).
+PRIOR_SIGMA = (np.radians(10.0), 0.1, 0.3, 0.1)
+N_UNKNOWNS = 16  # bias 3, K 9, c 3, lag 1
 CONSISTENT_CHI2 = 16.3  # chi-square, 3 dof, p = 0.001
 
 
@@ -126,7 +131,7 @@ def estimate_gyro_bias(recording: Recording, start: Calibration,
     info["still_vs_motion_chi2"] = float(
         difference @ np.linalg.solve(at_rest[1] + moving[1], difference))
     if info["still_vs_motion_chi2"] > CONSISTENT_CHI2:
-        return _bias(moving, "motion", still_s, lag, info)
+        return _bias(at_rest, "still", still_s, lag, info)
     information = np.linalg.inv(at_rest[1]) + np.linalg.inv(moving[1])
     cov = np.linalg.inv(information)
     value = cov @ (np.linalg.solve(at_rest[1], at_rest[0]) + np.linalg.solve(moving[1], moving[0]))
@@ -151,17 +156,19 @@ def motion_bias(recording: Recording, start: Calibration
     m /= np.nanmedian(np.linalg.norm(m, axis=1))
     rates = 0.5 * (recording.gyr[1:] + recording.gyr[:-1])  # each interval's mean rate
     dt = np.diff(recording.time)
-    bias, lag, cov = np.zeros(3), 0.0, None
-    for _ in range(ROUNDS):
+    bias = np.zeros(3)
+    for rounds in range(1, MAX_ROUNDS + 1):  # noqa: B007 - reported below
         phi, psi = _propagators(rates - bias, dt, starts, stops)
         jac, resid = _window_equations(m, recording.gyr - bias, phi, psi, starts, stops)
         step, cov, weights, scale = _robust_solve(jac, resid)
         bias = bias + step[:3]
-        lag = step[12]
-        m = m @ np.linalg.inv(np.eye(3) + step[3:12].reshape(3, 3)).T
-    info = {"windows": len(starts), "windows_down_weighted": int(np.sum(weights < 1.0)),
-            "residual_sigma": float(scale), "lag_s": float(lag),
-            "lag_sigma_s": float(np.sqrt(cov[12, 12]))}
+        m = (m - step[12:15]) @ np.linalg.inv(np.eye(3) + step[3:12].reshape(3, 3)).T
+        if np.max(np.abs(step[:3])) < SETTLED_RAD_S:
+            break
+    info = {"windows": len(starts), "rounds": rounds,
+            "windows_down_weighted": int(np.sum(weights < 1.0)),
+            "residual_sigma": float(scale), "lag_s": float(step[15]),
+            "lag_sigma_s": float(np.sqrt(cov[15, 15]))}
     return (bias, cov[:3, :3]), info
 
 
@@ -201,7 +208,8 @@ def _propagators(rates, dt, starts, stops):
 
 
 def _window_equations(m, gyr, phi, psi, starts, stops):
-    """Residuals ``m(t1) - Phi m(t0)`` (W, 3) and their Jacobian (W, 3, 13) in bias, K, lag."""
+    """Residuals ``m(t1) - Phi m(t0)`` (W, 3) and their Jacobian (W, 3, 16) in bias, K, c,
+    lag."""
     m0, m1 = m[starts], m[stops]
     resid = m1 - np.einsum("wij,wj->wi", phi, m0)
     jac_bias = -np.einsum("wij,wjk->wik", _skew(m1), psi)
@@ -209,16 +217,17 @@ def _window_equations(m, gyr, phi, psi, starts, stops):
     jac_k = (eye * m1[:, None, None, :] - phi[:, :, :, None] * m0[:, None, None, :])
     rate0, rate1 = -np.cross(gyr[starts], m0), -np.cross(gyr[stops], m1)  # dm/dt at the ends
     jac_lag = -(rate1 - np.einsum("wij,wj->wi", phi, rate0))
-    jac = np.concatenate([jac_bias, jac_k.reshape(len(m0), 3, 9), jac_lag[:, :, None]], axis=2)
+    jac_c = np.eye(3) - phi
+    jac = np.concatenate([jac_bias, jac_k.reshape(len(m0), 3, 9), jac_c, jac_lag[:, :, None]],
+                         axis=2)
     return jac, resid
 
 
 def _robust_solve(jac, resid, rounds: int = 4):
     """Huber-weighted least squares with priors; step, covariance, window weights, scale."""
-    prior = np.diag(np.concatenate([np.full(3, PRIOR_SIGMA[0]), np.full(9, PRIOR_SIGMA[1]),
-                                    [PRIOR_SIGMA[2]]]) ** -2.0)
-    # K = c I only rescales the whole residual (the field's size is no unknown): pinned
-    trace = np.zeros(13)
+    prior = np.diag(np.repeat(PRIOR_SIGMA, (3, 9, 3, 1)) ** -2.0)
+    # K = s I only rescales the whole residual (the field's size is no unknown): pinned
+    trace = np.zeros(N_UNKNOWNS)
     trace[[3, 7, 11]] = 1.0
     prior += np.outer(trace, trace) * 1e12
     flat_j, flat_r = jac.reshape(-1, jac.shape[2]), resid.ravel()
