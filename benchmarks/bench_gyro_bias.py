@@ -15,7 +15,10 @@ Tables:
 3. distorted real copies (benchmarks/_worlds.py: a real recording calibrated by the refined
    method, then a known soft iron, offset and misalignment applied to its field in counts):
    method 2 against its model's floor (the best diagonal-gain, offset and rotation model of
-   the true distortion, fitted over the sphere) and against the ellipsoid fit.
+   the true distortion, fitted over the sphere) and against the ellipsoid fit;
+4. rest at the ends, with the bias removed: methods 1 and 2 on BROAD trial 02 distorted (vs its
+   truth) as recorded, its first 90 s, and those with 10 s more rest, with the rest longer
+   than 3 s at either end left out of their filters (as they run) and kept.
 Real data: BROAD (Laidig et al. 2021, CC BY 4.0); Inria smartphone benchmark (Michel et al.
 2017, CeCILL 2.1).
 """
@@ -40,7 +43,7 @@ from magcal.calibration.model import Calibration
 from magcal.errors import CalibrationRefused
 from magcal.geometry import angle_between_deg, fibonacci_sphere
 from magcal.recording import load_recording
-from magcal.simulate import SCENARIOS, cut, simulate
+from magcal.simulate import SCENARIOS, add_still, cut, simulate
 
 BIASES_DEG_S = (0.0, 0.5, 1.0, 1.5, 2.0)
 RATES = (50.0, 100.0, 200.0)
@@ -224,6 +227,36 @@ def distorted(copies: int, quick: bool) -> None:
           f"refused {np.sum(np.isnan(excess))}")
 
 
+def broad_truth() -> Calibration:
+    from bench_robustness import broad_truth as truth_of
+
+    return truth_of(shared_data_dir())
+
+
+def rest_at_the_ends() -> None:
+    broad = load_recording(shared_data_dir() / "broad_02_distorted.csv.gz")
+    truth = broad_truth()
+    first = cut(broad, 0.0, 90.0)
+    cases = {"as recorded (40 s rest before, 35 after)": broad, "first 90 s": first,
+             "first 90 s, 10 s more rest before": add_still(first, 10.0)}
+    print("\n4. Rest at the ends (bias removed): BROAD 02 distorted, direction error median / "
+          "max (deg) vs truth")
+    print(f"{'recording':44}{'method':10}{'rest left out':>26}{'rest kept':>26}")
+    for name, recording in cases.items():
+        prepared = prepare(recording)
+        kept = replace(prepared, span=(0, len(recording)))
+        for m in PAPER:
+            cells = []
+            for variant in (prepared, kept):
+                result, refused = run(recording, m, variant)
+                if result is None:
+                    cells.append(f"refused ({refused.cause})")
+                    continue
+                errors = direction_errors_deg(result, truth)
+                cells.append(f"{np.median(errors):.2f} / {np.max(errors):.2f}")
+            print(f"{name:44}method {m}  {cells[0]:>26}{cells[1]:>26}", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
@@ -234,6 +267,7 @@ def main() -> None:
     if shared_data_dir().is_dir():
         real(1 if args.quick else 2, args.quick)
         distorted(1 if args.quick else 2, args.quick)
+        rest_at_the_ends()
     else:
         print(f"\nreal recordings not found at {shared_data_dir()} (set MAGCAL_SHARED_DATA)",
               file=sys.stderr)

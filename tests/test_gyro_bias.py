@@ -171,3 +171,13 @@ def test_paper_methods_as_printed_are_what_the_bias_broke(data_dir):
     now = float(np.median(direction_errors_deg(calibrate(biased, "2", prepared=prepared),
                                                reference)))
     assert now < 0.1 < printed_difference
+
+
+def test_bias_from_the_motion_with_a_lower_rate_magnetometer():
+    """Rows without a field sample (NaN, CONTRACTS 2): windows end on rows that have one."""
+    recording, _ = world(still_s=0.0)
+    recording.mag[np.arange(len(recording)) % 4 != 0] = np.nan
+    start = ellipsoid_calibration(recording.mag[::4])
+    bias = estimate_gyro_bias(recording, start)
+    assert bias.source == "motion"
+    np.testing.assert_allclose(np.degrees(bias.rad_s), BIAS_DEG_S, atol=0.3)

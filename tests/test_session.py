@@ -91,7 +91,10 @@ def test_table1_rows_in_the_papers_order_with_what_refined_adds(paper_sim):
     assert labels[:9] == ["Gx", "Gy", "Gz", "Bx", "By", "Bz", "psi", "theta", "phi"]
     assert {"Sxy", "gyro bias x", "mag lag"} <= set(labels)
     by_label = {r.label: r for r in rows}
-    assert by_label["psi"].cells["1"] is None and by_label["mag lag"].cells["2"] is None
+    assert by_label["psi"].cells["1"] is None and by_label["Sxy"].cells["2"] is None
+    # the gyro bias and lag removed before the paper's methods, with their 1-sigma
+    assert by_label["gyro bias x"].cells["1"].sigma > 0
+    assert by_label["mag lag"].cells["2"].value == 0.0  # not resolved here: left as recorded
     lag = by_label["mag lag"].cells["refined"]
     assert abs(lag.value) < 5 * lag.sigma + 1.0  # the paper scenario has no lag (ms)
     gx = by_label["Gx"].texts()
