@@ -15,7 +15,8 @@ Tables:
 3. distorted real copies (benchmarks/_worlds.py: a real recording calibrated by the refined
    method, then a known soft iron, offset and misalignment applied to its field in counts):
    method 2 against its model's floor (the best diagonal-gain, offset and rotation model of
-   the true distortion, fitted over the sphere) and against the ellipsoid fit;
+   the true distortion, fitted over the sphere) and against the ellipsoid fit, whose own floor
+   is the misalignment it cannot see;
 4. rest at the ends, with the bias removed: methods 1 and 2 on BROAD trial 02 distorted (vs its
    truth) as recorded, its first 90 s, and those with 10 s more rest, with the rest longer
    than 3 s at either end left out of their filters (as they run) and kept.
@@ -32,7 +33,7 @@ from dataclasses import replace
 
 import numpy as np
 from _data import shared_data_dir  # benchmarks/_data.py: the one data locator
-from _worlds import real_sources, real_worlds
+from _worlds import misalignment_deg, real_sources, real_worlds
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
@@ -206,25 +207,26 @@ def distorted(copies: int, quick: bool) -> None:
     print(f"\n3. Distorted real copies ({len(worlds)}: {copies} of each real recording and of a "
           "24 s cut), median direction error (deg) vs the applied truth")
     print(f"{'world':46}{'floor':>7}{'method 2':>10}{'- floor':>9}{'ellipsoid':>11}"
-          f"{'m2 +1.5 deg/s':>15}")
-    excess, versus = [], []
+          f"{'its floor':>11}{'m2 +1.5 deg/s':>15}")
+    rows = []  # (method 2 - its floor, method 2 - ellipsoid, ellipsoid floor - m2 floor)
     for world in worlds:
-        floor = model_floor_deg(world.truth)
+        floor, ellipsoid_floor = model_floor_deg(world.truth), misalignment_deg(world.truth)
         method2, _ = run(world.recording, "2")
         ellipsoid, _ = run(world.recording, "ellipsoid")
         biased, _ = run(with_added_bias(world.recording, 2), "2")
         e2 = median_deg(method2, world.truth) if method2 else np.nan
         ee = median_deg(ellipsoid, world.truth) if ellipsoid else np.nan
         eb = median_deg(biased, world.truth) if biased else np.nan
-        excess.append(e2 - floor)
-        versus.append(e2 - ee)
+        rows.append((e2 - floor, e2 - ee, ellipsoid_floor - floor))
         print(f"{world.name:46}{floor:>7.2f}{e2:>10.2f}{e2 - floor:>9.2f}{ee:>11.2f}"
-              f"{eb:>15.2f}", flush=True)
-    excess, versus = np.array(excess), np.array(versus)
+              f"{ellipsoid_floor:>11.2f}{eb:>15.2f}", flush=True)
+    excess, versus, floors = np.array(rows).T
+    worse = versus > 0
     print(f"method 2 - floor: median {np.nanmedian(excess):.2f}, worst {np.nanmax(excess):.2f} "
           f"deg; within 0.3 deg in {np.sum(excess <= 0.3)} of {len(excess)}; worse than the "
-          f"ellipsoid in {np.sum(versus > 0)} (worst by {np.nanmax(versus):.2f} deg); "
-          f"refused {np.sum(np.isnan(excess))}")
+          f"ellipsoid in {np.sum(worse)} (worst by {np.nanmax(versus):.2f} deg), "
+          f"{np.sum(worse & (floors < 0))} of them where the ellipsoid's floor is below method "
+          f"2's; refused {np.sum(np.isnan(excess))}")
 
 
 def broad_truth() -> Calibration:
