@@ -33,6 +33,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "posture": ("posture", "estimate orientation (VQF fusion, or gyro integration only)"),
     "validate": ("posture", "the paper's Table 2: heading and inclination RMSE per calibration"),
     "import": ("lab", "vendor exports (Xsens MT Manager, delimited text) to recordings"),
+    "batch": ("batch", "a study's archive: every session's profiles and trials' orientations"),
 }
 COMPILE_NOTICE = ("magcal: compiling the filter kernels once (numba, some seconds); later runs "
                   "load them from the cache")
