@@ -295,15 +295,15 @@ def test_one_recording_sto_holds_the_posture_quaternions(sim, tmp_path, capsys):
     status, out, err = run(capsys, "posture", folder / "sim.csv", "--format", "opensense",
                            "-o", tmp_path / "one.sto")
     assert status == 0, err
-    assert "SIM-0003_imu" in out and "no '# segment:' line" in out
+    assert "sim_0003_imu" in out and "no '# segment:' line" in out
     text = (tmp_path / "one.sto").read_text().splitlines()
-    assert text[:5] == STO_HEADER and text[5] == "time\tSIM-0003_imu"
+    assert text[:5] == STO_HEADER and text[5] == "time\tsim_0003_imu"
     _, time, columns = read_sto(tmp_path / "one.sto")
     csv_time, csv_quat = posture_csv(capsys, tmp_path, folder / "sim.csv")
     assert len(time) == len(rec)                      # one row per recording row
     np.testing.assert_allclose(time, csv_time, atol=1e-9)
-    np.testing.assert_allclose(columns["SIM-0003_imu"], csv_quat, atol=2e-9)
-    assert np.allclose(np.linalg.norm(columns["SIM-0003_imu"], axis=1), 1, atol=1e-8)
+    np.testing.assert_allclose(columns["sim_0003_imu"], csv_quat, atol=2e-9)
+    assert np.allclose(np.linalg.norm(columns["sim_0003_imu"], axis=1), 1, atol=1e-8)
 
 
 @pytest.fixture
@@ -401,7 +401,7 @@ def test_posture_set_refusals(take, sim, tmp_path, capsys):
     assert status == 2 and "--format opensense" in err
     status, _, err = run(capsys, "posture", folder / "sim.csv", folder / "sim.csv",
                          "--format", "opensense", "-o", tmp_path / "p.sto")
-    assert status == 2 and "SIM-0003_imu" in err        # two columns, one name
+    assert status == 2 and "sim_0003_imu" in err        # two columns, one name
     status, _, err = run(capsys, "posture", folder / "sim.csv", "--format", "opensense",
                          "-o", tmp_path / "missing" / "p.sto")
     assert status == 2 and not (tmp_path / "missing").exists()

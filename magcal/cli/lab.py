@@ -5,10 +5,10 @@ Import).
 
 Posture for OpenSense, one recording or a set (one column per unit, on a common time base):
 
-- column name: ``<segment>_imu`` from the recording's ``# segment:`` line; without one, the
-  unit id (``<unit_id>_imu``), else the file stem, with a note to set the segment (the IMU
-  placer attaches a column to the model body named before ``_imu``). Two columns with one
-  name are refused.
+- column name: ``<label>_imu``, the label from the recording's ``# segment:`` line by
+  :func:`magcal.segments.column_label` (``left thigh`` -> ``femur_l_imu``); without one, from
+  the unit id, else the file stem, with a note to set the segment (the IMU placer attaches a
+  column to the model body named before ``_imu``). Two columns with one name are refused.
 - profiles pair with recordings one to one: by ``unit_id`` when every recording and every
   profile names one (recordings' ids distinct), else in the order given. A profile set
   (``set.json`` from ``calibrate ... -o DIR``) given as the only ``--profile`` pairs by unit id.
@@ -17,7 +17,6 @@ Posture for OpenSense, one recording or a set (one column per unit, on a common 
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +24,7 @@ import numpy as np
 from ..errors import InputError
 from ..formats import IMPORT_FORMATS
 from ..formats.importer import import_files
-from ..formats.opensense import common_time_base, write_sto
+from ..formats.opensense import common_time_base, sensor_columns, write_sto
 from ..outputs import check_writable
 from ..profile import calibration_from_profile, read_profile
 from ..recording import load_recording
@@ -88,7 +87,7 @@ def run_posture_opensense(args) -> int:
     check_writable(args.output)
     recordings = [load_recording(path) for path in args.recording]
     calibrations = pair_profiles(recordings, list(args.profile or []))
-    names, notes = column_names(recordings)
+    names, notes = sensor_columns(recordings)
     series = []
     for recording, calibration in zip(recordings, calibrations, strict=True):
         estimate = estimate_posture(recording, calibration, args)
@@ -102,25 +101,6 @@ def run_posture_opensense(args) -> int:
           f"{args.output} ({estimate.describe()}); world frame ENU, z up: set the IMU "
           "placer's sensor_to_opensim_rotations to -1.5707963 0 0")
     return 0
-
-
-def column_names(recordings) -> tuple[list[str], list[str]]:
-    """``<segment>_imu`` per recording (unit id or file stem without a segment), and notes."""
-    names, notes = [], []
-    for recording in recordings:
-        segment = recording.meta.get("segment")
-        if not segment:
-            fallback = recording.meta.get("unit_id") or recording.name.split(".")[0]
-            segment = re.sub(r"[^A-Za-z0-9_.-]", "_", fallback)
-            notes.append(f"{recording.name} has no '# segment:' line: its column is "
-                         f"{segment}_imu; rename it after the model body (or import with "
-                         "--segment) for the IMU placer to find it")
-        names.append(f"{segment}_imu")
-    repeated = sorted({n for n in names if names.count(n) > 1})
-    if repeated:
-        raise InputError(f"two recordings would both be column {', '.join(repeated)}: each "
-                         "unit needs its own segment (# segment: line, or import --segment)")
-    return names, notes
 
 
 def pair_profiles(recordings, profile_paths: list[Path]) -> list:

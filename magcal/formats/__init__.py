@@ -11,11 +11,11 @@ Qt-free, as all of :mod:`magcal`.
 
 from .columns import ColumnMap, parse_column_map, read_columns
 from .common import ImportResult
-from .opensense import common_time_base, read_sto, sto_text, write_sto
+from .opensense import common_time_base, read_sto, sensor_columns, sto_text, write_sto
 from .xsens import read_xsens
 
 IMPORT_FORMATS = ("xsens", "columns")
 
 __all__ = ["IMPORT_FORMATS", "ColumnMap", "ImportResult", "common_time_base",
-           "parse_column_map", "read_columns", "read_sto", "read_xsens", "sto_text",
-           "write_sto"]
+           "parse_column_map", "read_columns", "read_sto", "read_xsens", "sensor_columns",
+           "sto_text", "write_sto"]

@@ -5,7 +5,8 @@ any input is read. One input and an output ending in ``.csv``/``.csv.gz`` writes
 otherwise the output is a folder with one recording per input, ``<unit_id>.csv`` (the file's
 stem where there is no unit id), as ``magcal record`` names them. Segments (``# segment:``,
 the OpenSense column ``<segment>_imu``) are given as ``SEGMENT`` for a single input or
-``UNIT=SEGMENT`` per unit, UNIT being the unit id (or the file stem without one).
+``UNIT=SEGMENT`` per unit, UNIT being the unit id (or the file stem without one); a segment
+is any words (the column label follows :mod:`magcal.segments`' rule).
 """
 
 from __future__ import annotations
@@ -15,11 +16,10 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..outputs import check_writable, write_together
+from ..segments import column_label
 from .columns import ColumnMap, delimiter_from, parse_column_map, read_columns
 from .common import ImportResult, check_output_folder, is_recording_path
 from .xsens import read_xsens
-
-SEGMENT_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 
 def import_files(paths, source_format: str, output: str | Path, *,
@@ -71,6 +71,9 @@ def apply_subject(results: list[ImportResult], segments: list[str],
                   athlete_id: str | None) -> None:
     by_unit, single = segment_map(segments, len(results))
     known = {unit_key(r): r for r in results}
+    if single in known:
+        raise InputError(f"--segment {single} names unit {single} but no segment: write "
+                         f"{single}=SEGMENT (e.g. {single}=pelvis)")
     unknown = sorted(set(by_unit) - set(known))
     if unknown:
         raise InputError(f"--segment names unit {', '.join(unknown)}, not among the inputs "
@@ -88,9 +91,7 @@ def segment_map(segments: list[str], inputs: int) -> tuple[dict[str, str], str |
     by_unit, single = {}, None
     for item in segments:
         unit, sep, segment = item.rpartition("=")
-        if not SEGMENT_NAME.match(segment.strip()):
-            raise InputError(f"--segment '{item}': a segment is one word of letters, digits "
-                             "and '_' (e.g. pelvis, tibia_r)")
+        column_label(segment)  # any words with a letter or digit name a column
         if sep:
             by_unit[unit.strip()] = segment.strip()
         elif inputs > 1 or single:

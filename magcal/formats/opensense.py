@@ -4,7 +4,8 @@ Layout: the header lines ``DataRate=<Hz>``, ``DataType=Quaternion``, ``version=3
 ``OpenSimVersion=4.5``, ``endheader``; then a tab-separated table whose first column is
 ``time`` and each further column one sensor, named ``<segment>_imu`` (OpenSense's IMU placer
 attaches a column to the model body whose name precedes ``_imu``), each cell a quaternion
-``w,x,y,z``.
+``w,x,y,z``. A segment named in any words gets its label by the one rule of
+:mod:`magcal.segments` (``left thigh`` -> ``femur_l_imu``).
 
 Frames and convention, and why no conversion is applied here:
 
@@ -45,11 +46,34 @@ from scipy.spatial.transform import Slerp
 from ..errors import InputError
 from ..geometry import rotation_from_wxyz, wxyz
 from ..outputs import write_atomic
+from ..segments import opensense_column
 
 OPENSIM_VERSION = "4.5"
 #: Same sample times when every time stamp agrees to this (seconds).
 SAME_TIME_S = 1e-9
 COLUMN_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+
+def sensor_columns(recordings) -> tuple[list[str], list[str]]:
+    """The column per recording, and notes: ``<label>_imu`` from its ``# segment:`` line by
+    :func:`magcal.segments.opensense_column` (any words: ``left thigh`` -> ``femur_l_imu``),
+    else from its unit id or file stem, with a note. Two columns with one name are refused."""
+    names, notes = [], []
+    for recording in recordings:
+        segment = recording.meta.get("segment")
+        if segment:
+            names.append(opensense_column(segment))
+            continue
+        names.append(opensense_column(recording.meta.get("unit_id")
+                                      or recording.name.split(".")[0]))
+        notes.append(f"{recording.name} has no '# segment:' line: its column is "
+                     f"{names[-1]}; rename it after the model body (or import with "
+                     "--segment) for the IMU placer to find it")
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise InputError(f"two recordings would both be column {', '.join(repeated)}: each "
+                         "unit needs its own segment (# segment: line, or import --segment)")
+    return names, notes
 
 
 def sto_text(time: np.ndarray, columns: dict[str, np.ndarray], rate_hz: float) -> str:
