@@ -180,7 +180,8 @@ class Manifest:
             return cls(path)
         return cls(path, dict(doc.get("tasks") or {}))
 
-    def up_to_date(self, key: str, inputs: dict[str, str], options: dict, root: Path) -> dict | None:
+    def up_to_date(self, key: str, inputs: dict[str, str], options: dict,
+                   root: Path) -> dict | None:
         """The recorded result when ``key`` was made from these inputs, by this software with
         these options, and its outputs are on disk as written; else None."""
         entry = self.tasks.get(key)
@@ -400,10 +401,10 @@ def _set_stale(set_path: Path, entries: list[dict]) -> bool:
 
 
 def _session_line(session: StudySession, entries: list[dict]) -> str:
-    refused = [e for e in entries if e.get("refused")]
-    return (f"session {session.name}: {len(entries)} units calibrated"
-            + (f", {len(refused)} refused ({', '.join(str(e.get('unit_id') or e['recording']) for e in refused)})"
-               if refused else "") + f"; {len(session.trials)} trials queued")
+    refused = [str(e.get("unit_id") or e["recording"]) for e in entries if e.get("refused")]
+    listed = f", {len(refused)} refused ({', '.join(refused)})" if refused else ""
+    return (f"session {session.name}: {len(entries)} units calibrated{listed}; "
+            f"{len(session.trials)} trial(s) queued")
 
 
 def _check_output(out: Path) -> None:
