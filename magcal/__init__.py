@@ -4,4 +4,4 @@ The core library is headless (numpy/scipy, no Qt). The desktop application lives
 ``app/magcal_studio`` and only *shows* what this package computes.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -213,7 +213,7 @@ class Manifest:
 
 
 def _relative(path, root: Path) -> str:
-    return Path(path).resolve().relative_to(root.resolve()).as_posix()
+    return Path(path).absolute().relative_to(root.absolute()).as_posix()
 
 
 def _digests(paths: Iterable[Path], root: Path) -> dict[str, str]:
@@ -269,7 +269,7 @@ def run_batch(study: Path, out: Path, options: BatchOptions, executor: Executor,
     """Bring ``out`` up to date with ``study``; see the module's docstring."""
     from .session import UnitJob, calibrate_unit, write_set
 
-    study, out = study.resolve(), out.resolve()
+    study, out = study.absolute(), out.absolute()
     sessions = find_sessions(study)
     _check_output(out)
     manifest = Manifest.load(out / "manifest.json")
