@@ -6,7 +6,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import tomllib
 import zipfile
 from pathlib import Path
 
@@ -18,6 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_the_distribution_name_is_free_and_the_import_name_stays():
+    tomllib = pytest.importorskip("tomllib", reason="Python >= 3.11 reads pyproject.toml")
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     assert project["name"] == "magcal-insitu"  # "magcal" on PyPI is an unrelated project
     assert project["scripts"]["magcal"] == "magcal.cli:main"
