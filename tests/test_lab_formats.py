@@ -137,10 +137,12 @@ def test_xsens_vendor_orientation_kept_as_extra_columns_not_reference(sim, tmp_p
 
 
 @pytest.mark.parametrize("change, missing", [
-    (lambda text: text.replace("\t", ","), "not tab-separated"),
+    (lambda text: text.replace("Mag_", "Field_"),
+     "no magnetometer columns (Mag_X/Y/Z): in MT Manager's Export, tick Magnetic Field"),
     (lambda text: text.replace("Mag_Y", "MagY").replace("Mag_Z", "MagZ"), "Mag_Y, Mag_Z"),
-    (lambda text: text.replace("SampleTimeFine", "STF").replace("PacketCounter", "PC"),
-     "SampleTimeFine (or PacketCounter)"),
+    (lambda text: text.replace("SampleTimeFine", "STF").replace("PacketCounter", "PC")
+     .replace("// Update Rate: 100.0Hz\n", ""), "no time columns (SampleTimeFine, "
+     "PacketCounter) and states no update rate: give --rate HZ"),
 ])
 def test_not_an_mt_manager_export_is_one_line(sim, tmp_path, capsys, change, missing):
     _, rec = sim

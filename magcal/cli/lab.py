@@ -35,10 +35,12 @@ RATE_AGREEMENT = 0.01
 
 def register(commands) -> None:
     p = commands.add_parser(
-        "import", help="vendor exports (Xsens MT Manager, delimited text) to recordings",
+        "import", help="vendor exports (Xsens MT Manager, APDM, delimited text) to recordings",
         description="Convert lab exports to the recording contract. --from xsens: MT Manager "
-                    "ASCII exports, one file or a take (<take>-000_<DeviceId>.txt, one per "
-                    "sensor) into a folder of <DeviceId>.csv. --from columns: comma, "
+                    "ASCII exports (tab, comma, semicolon or space delimited), one file or a "
+                    "take (<take>-000_<DeviceId>.txt, one per sensor) into a folder of "
+                    "<DeviceId>.csv. --from apdm: APDM CSV exports (Format=7 or labelled), "
+                    "one <label>.csv per sensor into a folder. --from columns: comma, "
                     "semicolon or tab separated text with a column map.")
     p.add_argument("files", nargs="+", type=Path, metavar="FILE")
     p.add_argument("--from", dest="source_format", required=True, choices=IMPORT_FORMATS)
@@ -47,6 +49,9 @@ def register(commands) -> None:
                         "mag=mx,my,mz:uT, or a JSON mapping file")
     p.add_argument("--delimiter", metavar="SEP",
                    help="columns only: comma, semicolon or tab (default: from the header)")
+    p.add_argument("--rate", type=float, metavar="HZ",
+                   help="xsens only: the update rate of an export whose SampleTimeFine is "
+                        "empty or missing and that has no '// Update Rate:' line")
     p.add_argument("--segment", action="append", default=[], metavar="[UNIT=]SEGMENT",
                    help="body segment (# segment:, OpenSense's <segment>_imu); UNIT=SEGMENT "
                         "for one unit of several (repeat)")
@@ -57,12 +62,10 @@ def register(commands) -> None:
 
 
 def run_import(args) -> int:
-    if args.source_format == "xsens" and (args.map or args.delimiter):
-        raise InputError("--map and --delimiter are for --from columns; MT Manager exports "
-                         "name their own columns")
     written = import_files(args.files, args.source_format, args.output,
                            column_map=args.map, delimiter=args.delimiter,
-                           segments=args.segment, athlete_id=args.athlete_id)
+                           segments=args.segment, athlete_id=args.athlete_id,
+                           rate_hz=args.rate)
     for result, output in written:
         print(f"{result.source.name} -> {output}: {result.describe()}")
     return 0

@@ -2,9 +2,11 @@
 
 An importer turns a vendor file into a :class:`~magcal.recording.Recording` that the
 recording contract accepts (CONTRACTS.md section 2) and says what it had to do on the way
-(:class:`ImportResult`). Rows with a missing (NaN or empty) time, gyroscope, accelerometer or
-magnetometer cell are **dropped and counted** (``# incomplete_rows_dropped:``), because the
-contract requires finite sensor values; the remaining sampling must still pass the same
+(:class:`ImportResult`). Rows with a missing (NaN or empty) time, gyroscope or accelerometer
+cell, or with one or two of the three magnetometer cells missing, are **dropped and counted**
+(``# incomplete_rows_dropped:``); rows with all three magnetometer cells empty are kept with an
+empty field (a magnetometer sampled more slowly than the gyroscope, CONTRACTS 2: the recording
+then states ``# mag_rate_hz:``); the remaining sampling must still pass the same
 regularity check that :func:`~magcal.recording.load_recording` applies, so an imported file
 always loads. Nothing is written before every input has been read.
 """
@@ -33,6 +35,7 @@ class ImportResult:
     dropped_samples: int | None = None  # counter gaps: samples the unit sent that never arrived
     incomplete_rows: int = 0            # rows dropped for a missing sensor value
     notes: list[str] = field(default_factory=list)
+    name: str | None = None             # the output's stem (else the unit id or the file's)
 
     def describe(self) -> str:
         rec = self.recording
@@ -67,6 +70,26 @@ def clean_meta(meta: dict) -> dict[str, str]:
     """Metadata values on one line each (a ``# key: value`` line cannot hold a newline)."""
     return {str(k).strip(): " ".join(str(v).split()) for k, v in meta.items()
             if v is not None and str(v).strip()}
+
+
+def kept_rows(time: np.ndarray, gyr: np.ndarray, acc: np.ndarray,
+              mag: np.ndarray) -> np.ndarray:
+    """Rows an importer keeps: time, gyroscope and accelerometer finite, and the field either
+    finite or absent in all three cells (a lower-rate magnetometer's row, CONTRACTS 2)."""
+    no_field = ~np.isfinite(mag).any(axis=1)
+    return finite_rows([time, gyr, acc]) & (finite_rows([mag]) | no_field)
+
+
+def field_meta(recording: Recording, name: str, remedy: str) -> dict[str, str]:
+    """``mag_rate_hz`` for a recording with rows without a field; refused with none at all."""
+    has_field = np.isfinite(recording.mag).all(axis=1)
+    if not has_field.any():
+        raise InputError(f"{name}: the magnetometer columns hold no number: {remedy}")
+    if has_field.all():
+        return {}
+    field_times = recording.time[has_field]
+    rate = 1.0 / float(np.median(np.diff(field_times))) if len(field_times) > 1 else 0.0
+    return {"mag_rate_hz": f"{rate:.6g}"}
 
 
 def finite_rows(blocks: list[np.ndarray]) -> np.ndarray:

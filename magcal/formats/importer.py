@@ -3,7 +3,8 @@
 Every input is read and checked before anything is written, and the output is checked before
 any input is read. One input and an output ending in ``.csv``/``.csv.gz`` writes that file;
 otherwise the output is a folder with one recording per input, ``<unit_id>.csv`` (the file's
-stem where there is no unit id), as ``magcal record`` names them. Segments (``# segment:``,
+stem where there is no unit id), as ``magcal record`` names them; an APDM export gives one
+recording per sensor, ``<label>.csv``, always into a folder. Segments (``# segment:``,
 the OpenSense column ``<segment>_imu``) are given as ``SEGMENT`` for a single input or
 ``UNIT=SEGMENT`` per unit, UNIT being the unit id (or the file stem without one); a segment
 is any words (the column label follows :mod:`magcal.segments`' rule).
@@ -11,30 +12,39 @@ is any words (the column label follows :mod:`magcal.segments`' rule).
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 from ..errors import InputError
-from ..outputs import check_writable, write_together
+from ..outputs import check_writable, safe_name, write_together
 from ..segments import column_label
+from .apdm import read_apdm
 from .columns import ColumnMap, delimiter_from, parse_column_map, read_columns
 from .common import ImportResult, check_output_folder, is_recording_path
 from .xsens import read_xsens
 
+IMPORT_FORMATS = ("xsens", "apdm", "columns")
+
 
 def import_files(paths, source_format: str, output: str | Path, *,
                  column_map: ColumnMap | str | None = None, delimiter: str | None = None,
-                 segments=(), athlete_id: str | None = None,
+                 segments=(), athlete_id: str | None = None, rate_hz: float | None = None,
                  ) -> list[tuple[ImportResult, Path]]:
-    """Read ``paths`` (``source_format`` ``xsens`` or ``columns``), write the recordings."""
+    """Read ``paths`` (``source_format`` one of :data:`IMPORT_FORMATS`), write the recordings.
+
+    ``rate_hz`` (``--rate``): MT Manager exports only, for files whose time column is empty
+    and which state no update rate.
+    """
     paths, output = [Path(p) for p in paths], Path(output)
     if not paths:
         raise InputError("no file to import: choose one or more exports")
     to_file = len(paths) == 1 and is_recording_path(output)
+    if source_format == "apdm" and is_recording_path(output):
+        raise InputError(f"--from apdm writes one recording per sensor: give a folder (-o DIR),"
+                         f" not {output}")
     if len(paths) > 1 and is_recording_path(output):
         raise InputError(f"{len(paths)} files go to a folder, one recording each: give a "
                          f"folder, not {output}")
-    reader = input_reader(source_format, column_map, delimiter)  # options before files
+    reader = input_reader(source_format, column_map, delimiter, rate_hz)  # options first
     segment_map(list(segments), len(paths))
     check_writable(output) if to_file else check_output_folder(output)
     results = reader(paths)
@@ -47,12 +57,21 @@ def import_files(paths, source_format: str, output: str | Path, *,
     return list(zip(results, outputs, strict=True))
 
 
-def input_reader(source_format: str, column_map, delimiter):
+def input_reader(source_format: str, column_map, delimiter, rate_hz=None):
     """``paths -> [ImportResult]`` for the format, its options checked now."""
+    if source_format not in IMPORT_FORMATS:
+        raise InputError(f"unknown import format '{source_format}': "
+                         f"{', '.join(IMPORT_FORMATS)}")
+    if source_format != "columns" and (column_map or delimiter):
+        raise InputError(f"--map and --delimiter are for --from columns; --from "
+                         f"{source_format} exports name their own columns")
+    if rate_hz is not None and source_format != "xsens":
+        raise InputError(f"--rate is for MT Manager exports without a time base; --from "
+                         f"{source_format} files carry their own time column")
     if source_format == "xsens":
-        return read_xsens
-    if source_format != "columns":
-        raise InputError(f"unknown import format '{source_format}': xsens or columns")
+        return lambda paths: read_xsens(paths, rate_hz)
+    if source_format == "apdm":
+        return read_apdm
     if not column_map:
         raise InputError("--from columns needs --map (which columns are time, gyr, acc, mag "
                          "and their units), e.g. --map time=t:ms,gyr=gx,gy,gz:deg/s,"
@@ -64,6 +83,7 @@ def input_reader(source_format: str, column_map, delimiter):
 
 
 def unit_key(result: ImportResult) -> str:
+    """The UNIT of ``--segment UNIT=SEGMENT``: the unit id, else the file's stem."""
     return result.recording.meta.get("unit_id") or result.source.name.split(".")[0]
 
 
@@ -103,7 +123,7 @@ def segment_map(segments: list[str], inputs: int) -> tuple[dict[str, str], str |
 
 
 def output_names(results: list[ImportResult], folder: Path) -> list[Path]:
-    names = [folder / (re.sub(r"[^A-Za-z0-9_.-]", "_", unit_key(r)) + ".csv") for r in results]
+    names = [folder / (safe_name(r.name or unit_key(r)) + ".csv") for r in results]
     repeated = sorted({n.name for n in names if names.count(n) > 1})
     if repeated:
         raise InputError(f"two inputs would both be written to {', '.join(repeated)} (the same "
