@@ -1,4 +1,4 @@
-"""File > Import: lab exports (Xsens MT Manager, delimited text) to recordings.
+"""File > Import: lab exports (Xsens MT Manager, APDM, delimited text) to recordings.
 
 The dialog only collects choices; :func:`magcal.formats.importer.import_files` (the same
 code as ``magcal import``) reads, checks and writes, on a worker. Afterwards the imported
@@ -28,18 +28,19 @@ from PySide6.QtWidgets import (
 from magcal.formats.importer import import_files
 
 FORMATS = (("xsens", "Xsens MT Manager export (.txt)"),
+           ("apdm", "APDM export (.csv): one recording per sensor"),
            ("columns", "Delimited text with a column map (.csv, .txt)"))
 DELIMITERS = (("", "from the header"), ("comma", "comma"), ("semicolon", "semicolon"),
               ("tab", "tab"))
 MAP_HINT = "time=t:ms,gyr=gx,gy,gz:deg/s,acc=ax,ay,az:g,mag=mx,my,mz:uT  (or a .json file)"
 
 
-def import_job(files, source_format, folder, column_map, delimiter, segments, progress,
-               cancelled) -> list[tuple[str, str]]:
-    """(recording path, what the import did) per input; runs on a worker."""
+def import_job(files, source_format, folder, column_map, delimiter, segments, rate_hz,
+               progress, cancelled) -> list[tuple[str, str]]:
+    """(recording path, what the import did) per recording written; runs on a worker."""
     progress(5, f"reading {len(files)} file(s)")
     written = import_files(files, source_format, folder, column_map=column_map or None,
-                           delimiter=delimiter or None, segments=segments)
+                           delimiter=delimiter or None, segments=segments, rate_hz=rate_hz)
     progress(100, "done")
     return [(str(path), result.describe()) for result, path in written]
 
@@ -65,6 +66,7 @@ class ImportDialog(QDialog):
         self.delimiter = QComboBox()
         for key, label in DELIMITERS:
             self.delimiter.addItem(label, key)
+        self.rate = QLineEdit(placeholderText="only for an export without a time base (Hz)")
         self.segments = QLineEdit(placeholderText="pelvis, or 00B421AF=pelvis, 00B421E6=tibia_r")
         self.folder = QLineEdit(placeholderText="folder for the recordings (<unit id>.csv)")
         self.status = QLabel(wordWrap=True)
@@ -80,6 +82,7 @@ class ImportDialog(QDialog):
         form.addRow("Column map", self._with_button(self.column_map, "Map file...",
                                                     self._choose_map))
         form.addRow("Delimiter", self.delimiter)
+        form.addRow("Update rate", self.rate)
         form.addRow("Segments", self.segments)
         form.addRow("Output folder", self._with_button(self.folder, "Choose...",
                                                        self._choose_folder))
@@ -113,6 +116,7 @@ class ImportDialog(QDialog):
         columns = self.format.currentData() == "columns"
         self.column_map.setEnabled(columns)
         self.delimiter.setEnabled(columns)
+        self.rate.setEnabled(self.format.currentData() == "xsens")
 
     def _choose_files(self) -> None:
         paths, _ = QFileDialog.getOpenFileNames(self, "Exports to import", "",
@@ -139,6 +143,12 @@ class ImportDialog(QDialog):
         if not self.file_list() or not self.folder.text().strip():
             self._show("choose the files to import and an output folder", failed=True)
             return None
+        rate = self.rate.text().strip() if self.rate.isEnabled() else ""
+        try:
+            rate_hz = float(rate) if rate else None
+        except ValueError:
+            self._show(f"update rate '{rate}' is not a number of Hz", failed=True)
+            return None
         self.import_button.setEnabled(False)
         self.outcome = ""
         self._show("importing...")
@@ -147,7 +157,7 @@ class ImportDialog(QDialog):
             import_job, self.file_list(), self.format.currentData(), self.folder.text().strip(),
             self.column_map.text().strip() if columns else None,
             self.delimiter.currentData() if columns else None,
-            parse_segments(self.segments.text()),
+            parse_segments(self.segments.text()), rate_hz,
             on={"finished": self._imported, "failed": self._failed})
 
     def _imported(self, written: list[tuple[str, str]]) -> None:

@@ -41,6 +41,7 @@ from .common import (
     kept_rows,
     numeric_table,
     read_lines,
+    steady_rate_hz,
 )
 
 FORMAT7 = "Format=7"
@@ -201,7 +202,7 @@ def sensor_recordings(export: ApdmExport) -> list[ImportResult]:
                           np.array([n for n, _ in export.rows])[keep])
         recording.meta = clean_meta({
             "unit_id": sensor.unit_id, "segment": sensor.label, "mag_unit": sensor.units["mag"],
-            "rate_hz": f"{recording.rate_hz:.6g}",
+            "rate_hz": f"{steady_rate_hz(recording.time):.6g}",
             **field_meta(recording, where, REMEDY),
             "source": f"APDM {export.layout} export {path.name}, sensor {sensor.label}",
             "time_origin": f"{origin:.17g} {export.time_unit}",

@@ -92,6 +92,14 @@ def field_meta(recording: Recording, name: str, remedy: str) -> dict[str, str]:
     return {"mag_rate_hz": f"{rate:.6g}"}
 
 
+def steady_rate_hz(time: np.ndarray) -> float:
+    """The sampling rate from the mean of the regular steps (within 10 % of the median): exact
+    for time stamps rounded to a clock tick (APDM's microseconds at 128 Hz), unlike 1/median."""
+    steps = np.diff(time)
+    median = float(np.median(steps))
+    return 1.0 / float(np.mean(steps[np.abs(steps - median) <= 0.1 * median]))
+
+
 def finite_rows(blocks: list[np.ndarray]) -> np.ndarray:
     """Mask of the rows where every block (N,) or (N, k) is finite."""
     mask = np.ones(len(blocks[0]), dtype=bool)

@@ -50,7 +50,7 @@ def test_import_dialog_shows_why_a_file_is_refused(qtbot, tmp_path):
     qtbot.waitUntil(lambda: dialog.outcome == "failed", timeout=20000)
     assert "not an MT Manager export" in dialog.status.text()
     assert not (tmp_path / "out").exists()
-    dialog.format.setCurrentIndex(1)                # delimited text: the map is asked for
+    dialog.format.setCurrentIndex(dialog.format.findData("columns"))  # the map is asked for
     assert dialog.column_map.isEnabled()
     dialog.start_import()
     qtbot.waitUntil(lambda: dialog.outcome == "failed" and "--map" in dialog.status.text(),
@@ -65,3 +65,37 @@ def test_file_menu_opens_the_import_dialog(make_window, qtbot):
     dialog = window.findChild(ImportDialog)
     assert dialog is not None and dialog.isVisible()
     dialog.close()
+
+
+def test_import_dialog_offers_apdm_one_recording_per_sensor(qtbot, tmp_path, data_dir):
+    source = data_dir / "vendor" / "apdm" / "apdm_format7.csv"
+    if not source.is_file():
+        pytest.skip(f"no APDM export at {source}")
+    dialog = ImportDialog(JobRunner())
+    qtbot.addWidget(dialog)
+    dialog.format.setCurrentIndex(dialog.format.findData("apdm"))
+    assert not dialog.column_map.isEnabled() and not dialog.rate.isEnabled()
+    dialog.files.setText(str(source))
+    dialog.folder.setText(str(tmp_path / "apdm"))
+    dialog.start_import()
+    qtbot.waitUntil(lambda: dialog.outcome == "imported", timeout=20000)
+    assert dialog.written.count() == 6                  # six Opal sensors in the take
+    lumbar = load_recording(tmp_path / "apdm" / "Lumbar.csv")
+    assert (lumbar.meta["unit_id"], lumbar.meta["segment"]) == ("5718", "Lumbar")
+
+
+def test_import_dialog_passes_the_update_rate(qtbot, tmp_path, data_dir):
+    source = data_dir / "vendor" / "xsens" / "MT_01200454_000-000_00B40DE4.txt"
+    if not source.is_file():
+        pytest.skip(f"no MT Manager export at {source}")
+    dialog = ImportDialog(JobRunner())
+    qtbot.addWidget(dialog)
+    dialog.files.setText(str(source))
+    dialog.folder.setText(str(tmp_path / "x"))
+    dialog.start_import()                               # no time base: the rate is asked for
+    qtbot.waitUntil(lambda: dialog.outcome == "failed", timeout=20000)
+    assert "--rate" in dialog.status.text()
+    dialog.rate.setText("100")
+    dialog.start_import()
+    qtbot.waitUntil(lambda: dialog.outcome == "imported", timeout=20000)
+    assert load_recording(tmp_path / "x" / "00B40DE4.csv").time[1] == pytest.approx(0.01)
