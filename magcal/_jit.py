@@ -96,6 +96,10 @@ def source_digest(root: Path | None = None) -> int:
 
 def _load_aot() -> tuple[object | None, str]:
     global _aot_state
+    if _aot_state is None:
+        # The module's package first, outside the lock: importing it decorates the kernels,
+        # which ask for this state again (under the lock, that import would wait for itself).
+        importlib.import_module(AOT_MODULE.rpartition(".")[0])
     with _lock:
         if _aot_state is None:
             _aot_state = _import_aot()

@@ -1,26 +1,48 @@
 """The paper's Figs. 3-5 for a validation report as an SVG file, without a plotting library.
 
 Roll, pitch and yaw over time: the reference (dashed, drawn last so that it stays visible)
-and each estimator of Table 2. Yaw is unwrapped and shifted by whole turns towards the
-reference. ``magcal validate --plot OUT.svg`` writes it; PNG or PDF figures come from the
-app's session report.
+and each estimator of Table 2; then each one's heading error. Yaw is unwrapped and shifted by
+whole turns towards the reference. Each panel's scale follows the reference and the
+calibrated estimates, so that calibrations can be told apart; the gyro-only and uncalibrated
+curves are cut at the frame, and their legend entries say in which panels. The legend
+wraps onto as many rows as the view box needs. ``magcal validate --plot OUT.svg`` writes it;
+PNG or PDF figures come from the app's session report.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from html import escape
 
 import numpy as np
 
-from .validation import ValidationReport
+from .validation import GYRO_ONLY, RAW_FUSION, ValidationReport
 
 WIDTH, PANEL_HEIGHT = 1000, 240
-LEFT, RIGHT, TOP, GAP, BOTTOM = 70, 20, 80, 50, 50
-ANGLES = ("roll", "pitch", "yaw")
+LEFT, RIGHT, GAP, BOTTOM = 70, 20, 50, 50
+LEGEND_TOP, LEGEND_ROW = 42, 20
+CHAR_WIDTH = 7.2  # px per character of 12 px sans-serif, generous (DejaVu Sans averages ~6.6)
+PANEL_NAMES = ("roll", "pitch", "yaw", "heading error")
+PANELS = ("roll (deg)", "pitch (deg)",
+          "yaw (deg), constant heading offset to the reference removed",
+          "heading error (deg): yaw minus the reference's, offset removed")
+#: Estimates with no calibrated magnetometer: drawn, but the scales follow the others.
+UNCALIBRATED = (GYRO_ONLY, RAW_FUSION)
 #: Okabe-Ito, colour-blind safe, without the yellow that vanishes on white.
 COLOURS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#56B4E9", "#E69F00", "#000000")
 MAX_POINTS = 2000  # per curve: finer than the figure's pixels, a small file
+
+
+@dataclass(frozen=True)
+class Series:
+    """One curve set: (N, 4) roll, pitch, yaw, heading error in degrees."""
+
+    name: str
+    values: np.ndarray
+    colour: str
+    dash: str
+    calibrated: bool
 
 
 def continuous_yaw(yaw_deg: np.ndarray, like: np.ndarray) -> np.ndarray:
@@ -45,7 +67,7 @@ def nice_ticks(low: float, high: float, count: int = 5) -> np.ndarray:
 
 
 def validation_svg(report: ValidationReport) -> str:
-    """The three angle panels of ``report`` (which must have a reference) as SVG text."""
+    """The angle panels and the heading error of ``report`` (which must have a reference)."""
     if report.reference_euler_deg is None:
         raise ValueError("the report has no reference orientation to plot against")
     reference = report.reference_euler_deg.copy()
@@ -54,37 +76,76 @@ def validation_svg(report: ValidationReport) -> str:
     for index, row in enumerate(report.rows):
         angles = row.euler_deg.copy()
         angles[:, 2] = continuous_yaw(angles[:, 2], reference[:, 2])
-        series.append((row.name, angles, COLOURS[index % len(COLOURS)], ""))
-    series.append(("reference", reference, "#000000", ' stroke-dasharray="6 4"'))
-    height = TOP + 3 * PANEL_HEIGHT + 2 * GAP + BOTTOM
+        error = wrapped_deg(row.euler_deg[:, 2] - report.reference_euler_deg[:, 2])
+        series.append(Series(row.name, np.column_stack([angles, error]),
+                             COLOURS[index % len(COLOURS)], "", row.name not in UNCALIBRATED))
+    series.append(Series("reference", np.column_stack([reference, np.zeros(len(reference))]),
+                         "#000000", ' stroke-dasharray="6 4"', True))
+    scales = [_scale(series, axis) for axis in range(len(PANELS))]
+    clipped = {s.name: _clip_text(s, scales) for s in series}
+    legend, legend_height = _legend(series, clipped)
+    top = LEGEND_TOP + legend_height + 30
+    height = top + len(PANELS) * PANEL_HEIGHT + (len(PANELS) - 1) * GAP + BOTTOM
     parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{height}" '
              f'viewBox="0 0 {WIDTH} {height}" font-family="sans-serif" font-size="12">',
              f'<rect width="{WIDTH}" height="{height}" fill="white"/>',
              f'<text x="{LEFT}" y="20" font-size="14">{escape(report.recording)}: orientation '
-             'estimates against the reference</text>']
-    parts += _legend(series)
-    for axis, name in enumerate(ANGLES):
-        parts += _panel(report.time, series, axis, name, TOP + axis * (PANEL_HEIGHT + GAP))
+             'estimates against the reference</text>', *legend]
+    for axis, title in enumerate(PANELS):
+        parts += _panel(report.time, series, axis, title, scales[axis],
+                        top + axis * (PANEL_HEIGHT + GAP), axis == len(PANELS) - 1)
     parts.append("</svg>")
     return "\n".join(parts) + "\n"
 
 
-def _legend(series) -> list[str]:
-    parts, x = [], LEFT
-    for name, _, colour, dash in series:
-        parts.append(f'<line x1="{x}" y1="38" x2="{x + 24}" y2="38" stroke="{colour}" '
-                     f'stroke-width="2"{dash}/>')
-        parts.append(f'<text x="{x + 30}" y="42">{escape(name)}</text>')
-        x += 40 + 7 * len(name)
-    return parts
+def wrapped_deg(angle: np.ndarray) -> np.ndarray:
+    """Angles in degrees wrapped to [-180, 180)."""
+    return (angle + 180.0) % 360.0 - 180.0
 
 
-def _panel(time: np.ndarray, series, axis: int, name: str, top: float) -> list[str]:
-    values = np.concatenate([angles[:, axis] for _, angles, _, _ in series])
+def text_width(text: str) -> float:
+    """The width of ``text`` at the figure's 12 px sans-serif, a little generous."""
+    return CHAR_WIDTH * len(text)
+
+
+def _scale(series: list[Series], axis: int) -> np.ndarray:
+    """Y ticks of a panel: from the reference and the calibrated estimates (all estimates when
+    none is calibrated), so that those can be told apart; other curves are clipped."""
+    chosen = [s for s in series if s.calibrated] if any(
+        s.calibrated and s.name != "reference" for s in series) else series
+    values = np.concatenate([s.values[:, axis] for s in chosen])
     finite = values[np.isfinite(values)]
-    x_ticks = nice_ticks(float(time[0]), float(time[-1]))
-    y_ticks = nice_ticks(float(finite.min()), float(finite.max())) if finite.size else \
+    return nice_ticks(float(finite.min()), float(finite.max())) if finite.size else \
         nice_ticks(-1.0, 1.0)
+
+
+def _clip_text(series: Series, scales: list[np.ndarray]) -> str:
+    """"(off the scale in ...)" naming the panels where the curve leaves the scale, or ""."""
+    out = [PANEL_NAMES[axis] for axis, ticks in enumerate(scales)
+           if np.nanmax(series.values[:, axis], initial=ticks[0]) > ticks[-1] + 1e-9
+           or np.nanmin(series.values[:, axis], initial=ticks[-1]) < ticks[0] - 1e-9]
+    return f"(off the scale in {', '.join(out)})" if out else ""
+
+
+def _legend(series: list[Series], clipped: dict[str, str]) -> tuple[list[str], int]:
+    """Legend entries in rows that fit the view box; the SVG parts and their height."""
+    parts, x, y = [], LEFT, LEGEND_TOP
+    for s in series:
+        width = 30 + text_width(s.name + " " + clipped[s.name]) + 16
+        if x > LEFT and x + width > WIDTH - RIGHT:
+            x, y = LEFT, y + LEGEND_ROW
+        parts.append(f'<line x1="{x}" y1="{y - 4}" x2="{x + 24}" y2="{y - 4}" '
+                     f'stroke="{s.colour}" stroke-width="2"{s.dash}/>')
+        mark = (f'<tspan dx="5" fill="#666">{escape(clipped[s.name])}</tspan>'
+                if clipped[s.name] else "")
+        parts.append(f'<text x="{x + 30}" y="{y}">{escape(s.name)}{mark}</text>')
+        x += width
+    return parts, y - LEGEND_TOP + LEGEND_ROW
+
+
+def _panel(time: np.ndarray, series, axis: int, title: str, y_ticks: np.ndarray, top: float,
+           last: bool) -> list[str]:
+    x_ticks = nice_ticks(float(time[0]), float(time[-1]))
     x_range = (min(x_ticks[0], time[0]), max(x_ticks[-1], time[-1]))
     y_range = (y_ticks[0], y_ticks[-1])
     width = WIDTH - LEFT - RIGHT
@@ -95,8 +156,6 @@ def _panel(time: np.ndarray, series, axis: int, name: str, top: float) -> list[s
     def sy(v):
         return top + PANEL_HEIGHT - (v - y_range[0]) / (y_range[1] - y_range[0]) * PANEL_HEIGHT
 
-    title = name + (" (deg), constant heading offset to the reference removed" if axis == 2
-                    else " (deg)")
     parts = [f'<text x="{LEFT}" y="{top - 8}">{title}</text>',
              f'<rect x="{LEFT}" y="{top}" width="{width}" height="{PANEL_HEIGHT}" fill="none" '
              'stroke="#888"/>']
@@ -110,13 +169,15 @@ def _panel(time: np.ndarray, series, axis: int, name: str, top: float) -> list[s
                      f'y2="{sy(tick):.1f}" stroke="#ddd"/>')
         parts.append(f'<text x="{LEFT - 6}" y="{sy(tick) + 4:.1f}" '
                      f'text-anchor="end">{tick:g}</text>')
-    if axis == 2:
+    if last:
         parts.append(f'<text x="{LEFT + width / 2}" y="{top + PANEL_HEIGHT + 34}" '
                      'text-anchor="middle">time (s)</text>')
-    for _, angles, colour, dash in series:
-        for points in _polylines(time, angles[:, axis], sx, sy):
-            parts.append(f'<polyline fill="none" stroke="{colour}" stroke-width="1.5"{dash} '
-                         f'points="{points}"/>')
+    for s in series:  # off the scale: not drawn (a break in the line), as SVG Tiny has no clip
+        values = s.values[:, axis]
+        inside = np.where((values >= y_range[0]) & (values <= y_range[1]), values, np.nan)
+        for points in _polylines(time, inside, sx, sy):
+            parts.append(f'<polyline fill="none" stroke="{s.colour}" stroke-width="1.5"'
+                         f'{s.dash} points="{points}"/>')
     return parts
 
 

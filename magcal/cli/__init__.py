@@ -32,7 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "emulate": ("device", "simulated sensor units on pseudo-terminals (or loopback sockets)"),
     "posture": ("posture", "estimate orientation (VQF fusion, or gyro integration only)"),
     "validate": ("posture", "the paper's Table 2: heading and inclination RMSE per calibration"),
-    "import": ("lab", "vendor exports (Xsens MT Manager, delimited text) to recordings"),
+    "import": ("lab", "vendor exports (Xsens MT Manager, APDM, delimited text) to recordings"),
 }
 COMPILE_NOTICE = ("magcal: compiling the filter kernels once (numba, some seconds); later runs "
                   "load them from the cache")
@@ -40,8 +40,7 @@ COMPILE_NOTICE = ("magcal: compiling the filter kernels once (numba, some second
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # argparse's usage errors: exit 2 with one line, as ours
-        self.print_usage(sys.stderr)
-        self.exit(2, f"magcal: error: {message}\n")
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def command_modules() -> list[str]:

@@ -5,11 +5,12 @@ Heavy modules are imported inside the commands, so that ``magcal --help`` starts
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 from pathlib import Path
 
-from ..calibration.methods import METHOD_IDS
+from ..calibration.methods import METHOD_IDS, METHOD_TABLE, method_info
 from ..errors import InputError
 
 SCENARIO_NAMES = ("hard", "paper")
@@ -33,7 +34,8 @@ def register(commands) -> None:
                     "<recording stem>.json per unit and set.json. A calibration whose quality "
                     "verdict is 'fail' is refused (exit 3) unless --accept-poor.")
     p.add_argument("recordings", type=Path, nargs="+", metavar="REC.csv")
-    p.add_argument("--method", required=True, choices=METHOD_IDS)
+    p.add_argument("--method", required=True, type=method_id, metavar="M",
+                   help="the method: " + ", ".join(f"{m.id} ({m.name})" for m in METHOD_TABLE))
     p.add_argument("--init", choices=("auto", "nominal"), default="auto")
     p.add_argument("--sensor", metavar="DESC", help="sensor description id or JSON path: the "
                    "nominal start for --init nominal (default kondo-paper), and the profile's "
@@ -58,6 +60,14 @@ def register(commands) -> None:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--scenario", choices=SCENARIO_NAMES, default="paper")
     p.set_defaults(run=run_demo)
+
+
+def method_id(text: str) -> str:
+    """``--method``: a method's id, profile name or label (``2``, ``kondo-2``, ``method 2``)."""
+    try:
+        return method_info(text).id
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 # -- simulate ---------------------------------------------------------------------------------
@@ -131,6 +141,12 @@ def _calibrate_set(args) -> int:
 
     if args.jobs < 1:
         raise InputError("--jobs must be 1 or more")
+    for option, value in (("--segment", args.segment), ("--unit-id", args.unit_id)):
+        if value and len(args.recordings) > 1:
+            raise InputError(f"{option} {value} would give all {len(args.recordings)} units "
+                             f"the same {option[2:].replace('-', ' ')}: set each recording's "
+                             f"'# {option[2:].replace('-', '_')}:' line (import --segment "
+                             "UNIT=SEGMENT), or calibrate the recordings one by one")
     folder = args.output
     if not folder.is_dir():
         check_writable(folder, "output folder")
@@ -151,12 +167,28 @@ def _calibrate_set(args) -> int:
         outcome = (f"refused: {entry['refused']}" if entry["refused"] else
                    f"verdict {entry['verdict']}, wrote {folder / entry['profile']}")
         print(f"{unit}: {outcome}")
+    warn_repeated_units([(e["unit_id"], e["recording"]) for e in doc["profiles"]])
     refused = [e for e in doc["profiles"] if e["refused"]]
     print(f"wrote {set_path}: {len(jobs) - len(refused)} of {len(jobs)} units calibrated")
     if refused:
         raise CalibrationRefused(f"{len(refused)} of {len(jobs)} units refused (listed in "
                                  f"{set_path}); the others were written", cause="set-refusals")
     return 0
+
+
+def warn_repeated_units(units: list[tuple[str | None, str]]) -> None:
+    """One warning line (stderr) per unit id that several recordings name: profiles pair with
+    recordings by unit id, so those units cannot be told apart."""
+    by_unit: dict[str, list[str]] = {}
+    for unit, recording in units:
+        if unit:
+            by_unit.setdefault(unit, []).append(str(recording))
+    for unit, recordings in by_unit.items():
+        if len(recordings) > 1:
+            print(f"magcal: warning: {len(recordings)} recordings name unit {unit} "
+                  f"({', '.join(recordings)}): profiles pair with recordings by unit id; "
+                  "correct their '# unit_id:' lines if these are different units",
+                  file=sys.stderr)
 
 
 def describe(session) -> str:
@@ -237,8 +269,8 @@ def run_demo(args) -> int:
         print(f"  {result.info.label:<10} median {err['median_deg']:6.3f}   max "
               f"{err['max_deg']:6.3f}   ({result.elapsed_s:.2f} s, verdict {result.verdict})")
     print(f"\nrecommended: {session.recommendation().reason}\n")
-    print_table2_demo({session.results[m].info.label: session.calibrations[m]
-                       for m in ("1", "2") if m in session.calibrations},
+    print_table2_demo({session.results[m].info.label: calibration
+                       for m, calibration in session.calibrations.items()},
                       sim.config, seed=args.seed + 100)
     sys.stdout.flush()
     return 0

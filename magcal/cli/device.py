@@ -26,6 +26,8 @@ from ..outputs import safe_name
 from ..sensors import load_sensor
 
 PROGRESS_INTERVAL_S = 0.5
+#: Progress into a log (stderr not a terminal): a plain line this often, no carriage returns.
+LOG_PROGRESS_INTERVAL_S = 10.0
 NO_DATA_WARNING_S = 3.0
 VIRTUAL_PORTS_NOTE = (
     "Virtual ports are not listed: type them with --port, e.g. the pseudo-terminal that "
@@ -155,9 +157,29 @@ def _record_one(args, sensor, unit_id: str | None) -> int:
     return 0
 
 
+class _Progress:
+    """One progress line: rewritten in place (carriage return) on a terminal; into a log, a
+    plain line every :data:`LOG_PROGRESS_INTERVAL_S`."""
+
+    def __init__(self):
+        self.terminal = sys.stderr.isatty()
+        self.last = -LOG_PROGRESS_INTERVAL_S
+
+    def show(self, text: str) -> None:
+        if self.terminal:
+            print(f"\r{text}", end="", file=sys.stderr, flush=True)
+        elif time.monotonic() - self.last >= LOG_PROGRESS_INTERVAL_S:
+            print(text, file=sys.stderr, flush=True)
+            self.last = time.monotonic()
+
+    def end(self) -> None:
+        if self.terminal:
+            print(file=sys.stderr)
+
+
 def _watch(acq: Acquisition, seconds: float | None):
     """Show progress until the time is up, Ctrl-C, or a disconnect (returned)."""
-    warned = False
+    warned, progress = False, _Progress()
     try:
         while True:
             try:
@@ -165,19 +187,20 @@ def _watch(acq: Acquisition, seconds: float | None):
             except queue.Empty:
                 event = None
             stats = acq.stats
-            print(f"\r{_progress(stats)}", end="", file=sys.stderr, flush=True)
+            progress.show(_progress(stats))
             if event and event.kind == "disconnected":
-                print(file=sys.stderr)
+                progress.end()
                 return event
             if seconds and stats.elapsed_s >= seconds:
                 break
             if not warned and not stats.samples and stats.elapsed_s > NO_DATA_WARNING_S:
-                print(f"\nno valid samples yet from {acq.port}: is the unit streaming "
+                progress.end()
+                print(f"no valid samples yet from {acq.port}: is the unit streaming "
                       f"{acq.protocol}?", file=sys.stderr)
                 warned = True
     except KeyboardInterrupt:
         pass
-    print(file=sys.stderr)
+    progress.end()
     return None
 
 
@@ -257,13 +280,13 @@ def _watch_many(units: list[Acquisition], seconds: float | None) -> dict[int, De
     """Progress until the time is up, Ctrl-C, or every unit has stopped; the disconnects."""
     ended: dict[int, DeviceEvent] = {}
     start, next_progress, warned = time.monotonic(), 0.0, False
+    progress = _Progress()
     try:
         while True:
             _collect_events(units, ended)
             elapsed = time.monotonic() - start
             if elapsed >= next_progress:
-                print(f"\r{_progress_many(units, elapsed, ended)}", end="", file=sys.stderr,
-                      flush=True)
+                progress.show(_progress_many(units, elapsed, ended))
                 next_progress = elapsed + PROGRESS_INTERVAL_S
             if (seconds and elapsed >= seconds) or not any(a.running for a in units):
                 break
@@ -273,7 +296,7 @@ def _watch_many(units: list[Acquisition], seconds: float | None) -> dict[int, De
     except KeyboardInterrupt:
         pass
     _collect_events(units, ended)
-    print(file=sys.stderr)
+    progress.end()
     return ended
 
 

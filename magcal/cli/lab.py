@@ -9,9 +9,11 @@ Posture for OpenSense, one recording or a set (one column per unit, on a common 
   :func:`magcal.segments.column_label` (``left thigh`` -> ``femur_l_imu``); without one, from
   the unit id, else the file stem, with a note to set the segment (the IMU placer attaches a
   column to the model body named before ``_imu``). Two columns with one name are refused.
-- profiles pair with recordings one to one: by ``unit_id`` when every recording and every
-  profile names one (recordings' ids distinct), else in the order given. A profile set
-  (``set.json`` from ``calibrate ... -o DIR``) given as the only ``--profile`` pairs by unit id.
+- profiles pair with recordings: by ``unit_id`` when every recording and every profile names
+  one (recordings' ids distinct), else one to one in the order given. A profile set
+  (``set.json`` from ``calibrate ... -o DIR``) given as the only ``--profile`` pairs by unit
+  id and may hold more units than the trial's recordings. Recordings naming one unit id twice
+  are warned about.
 """
 
 from __future__ import annotations
@@ -26,8 +28,9 @@ from ..formats import IMPORT_FORMATS
 from ..formats.importer import import_files
 from ..formats.opensense import common_time_base, sensor_columns, write_sto
 from ..outputs import check_writable
-from ..profile import calibration_from_profile, read_profile
+from ..profile import calibration_from_profile, load_calibration, read_profile
 from ..recording import load_recording
+from .core import warn_repeated_units
 
 #: The header rate is written as DataRate when it agrees with the samples to this fraction.
 RATE_AGREEMENT = 0.01
@@ -107,27 +110,41 @@ def run_posture_opensense(args) -> int:
 
 
 def pair_profiles(recordings, profile_paths: list[Path]) -> list:
-    """One calibration (or None: raw magnetometer) per recording."""
+    """One calibration (or None: raw magnetometer) per recording.
+
+    By unit id when every recording and every profile names one (the recordings' ids
+    distinct): a set.json may hold more units than the trial used; profiles given one by one
+    must each match a recording. Otherwise in the order given, one profile per recording.
+    """
     if not profile_paths:
         return [None] * len(recordings)
     profiles = _profiles(profile_paths)
+    from_set = len(profile_paths) == 1 and is_profile_set(profile_paths[0])
+    units = [r.meta.get("unit_id") for r in recordings]
+    warn_repeated_units(list(zip(units, (r.name for r in recordings), strict=True)))
+    if all(units) and len(set(units)) == len(units) and all(u for u, _, _ in profiles):
+        by_unit = {unit: cal for unit, cal, _ in profiles}
+        unused = [f"{path} (unit {unit})" for unit, _, path in profiles if unit not in units]
+        if unused and not from_set:
+            raise InputError(f"profile {unused[0]} matches no recording (units "
+                             f"{', '.join(units)}): calibrate that unit or drop the profile")
+        lacking = [f"{r.name} (unit {u})" for r, u in zip(recordings, units, strict=True)
+                   if u not in by_unit]
+        if lacking:
+            raise InputError(f"recording {lacking[0]} has no profile among "
+                             f"{', '.join(sorted(by_unit))}: calibrate that unit, or give "
+                             "its profile")
+        return _usable([by_unit[unit] for unit in units])
     if len(profiles) != len(recordings):
         raise InputError(f"{len(profiles)} profiles for {len(recordings)} recordings: give one "
-                         "--profile per recording (or a set.json), or none")
-    units = [r.meta.get("unit_id") for r in recordings]
-    by_unit = {unit: cal for unit, cal, _ in profiles}
-    if all(units) and len(set(units)) == len(units) and all(u for u, _, _ in profiles):
-        missing = [f"{path} (unit {unit})" for unit, _, path in profiles if unit not in units]
-        if missing:
-            raise InputError(f"profile {missing[0]} matches no recording (units "
-                             f"{', '.join(units)}): calibrate that unit or drop the profile")
-        return [by_unit[unit] for unit in units]
-    return [cal for _, cal, _ in profiles]
+                         "--profile per recording (or a set.json, paired by the recordings' "
+                         "'# unit_id:' lines), or none")
+    return _usable([cal for _, cal, _ in profiles])
 
 
 def _profiles(paths: list[Path]) -> list[tuple[str | None, object, Path]]:
     """(unit id, calibration, path) per profile; a lone set.json expands to its profiles."""
-    if len(paths) == 1 and _is_profile_set(paths[0]):
+    if len(paths) == 1 and is_profile_set(paths[0]):
         return _set_profiles(paths[0])
     out = []
     for path in paths:
@@ -137,7 +154,7 @@ def _profiles(paths: list[Path]) -> list[tuple[str | None, object, Path]]:
     return out
 
 
-def _is_profile_set(path: Path) -> bool:
+def is_profile_set(path: Path) -> bool:
     try:
         return json.loads(path.read_text(encoding="utf-8")).get("format") == "magcal-profile-set"
     except (OSError, ValueError, AttributeError, UnicodeDecodeError):
@@ -145,18 +162,55 @@ def _is_profile_set(path: Path) -> bool:
 
 
 def _set_profiles(path: Path) -> list[tuple[str | None, object, Path]]:
+    """(unit id, calibration, profile path) per unit of a set; a refused unit's calibration
+    is a :class:`RefusedUnit`, refused only if a recording needs it."""
     entries = json.loads(path.read_text(encoding="utf-8")).get("profiles") or []
     out = []
     for entry in entries:
         if not entry.get("profile"):
-            raise InputError(f"{path}: unit {entry.get('unit_id')} was refused "
-                             f"({entry.get('refused')}): recalibrate it or pass the other "
-                             "profiles one by one")
+            out.append((entry.get("unit_id"), RefusedUnit(path, entry), path))
+            continue
         profile = path.parent / entry["profile"]
         doc = read_profile(profile)
         unit = entry.get("unit_id") or (doc.get("sensor") or {}).get("unit_id")
         out.append((unit, calibration_from_profile(doc), profile))
     return out
+
+
+class RefusedUnit:
+    """A set's unit whose calibration was refused: an error when a recording needs it."""
+
+    def __init__(self, path: Path, entry: dict):
+        self.message = (f"{path}: unit {entry.get('unit_id')} was refused "
+                        f"({entry.get('refused')}): recalibrate it, or give the other units' "
+                        "profiles one by one")
+
+
+def _usable(calibrations: list) -> list:
+    for calibration in calibrations:
+        if isinstance(calibration, RefusedUnit):
+            raise InputError(calibration.message)
+    return calibrations
+
+
+def profile_for_recording(path: Path, recording) -> tuple[str, object]:
+    """``validate --profile``: (label, calibration) of a profile, or of the recording's unit
+    in a set.json; a set without that unit is refused naming what to give."""
+    if not is_profile_set(path):
+        calibration = load_calibration(path)
+        return f"{path.name} ({calibration.method})", calibration
+    units = _set_profiles(path)
+    unit = recording.meta.get("unit_id")
+    found = [(cal, profile) for u, cal, profile in units if unit and u == unit]
+    if not found:
+        names = ", ".join(str(u) for u, _, _ in units) or "none"
+        example = next((p for _, c, p in units if not isinstance(c, RefusedUnit)), path)
+        raise InputError(f"{path} is a profile set (units {names}) and {recording.name} names "
+                         f"{'unit ' + unit if unit else 'no unit'}: give one unit's profile, "
+                         f"e.g. --profile {example}")
+    calibration, profile = found[0]
+    _usable([calibration])
+    return f"{profile.name} ({calibration.method}, unit {unit} of {path.name})", calibration
 
 
 def _data_rate(recording, time) -> float:

@@ -42,7 +42,8 @@ def register(commands) -> None:
                     "reference-free consistency numbers when there is no reference.")
     validate.add_argument("recording", type=Path, metavar="REC.csv")
     validate.add_argument("--profile", type=Path, action="append", default=[], metavar="P.json",
-                          help="a profile to validate (repeat for several)")
+                          help="a profile to validate (repeat for several), or a set.json "
+                               "(the profile of the recording's unit)")
     _fusion_options(validate, rejection_default=False)
     validate.add_argument("--json", action="store_true", help="machine-readable output")
     validate.add_argument("--plot", type=Path, metavar="OUT.svg",
@@ -94,11 +95,13 @@ def estimate_posture(recording, calibration, args):
 def run_validate(args) -> int:
     if args.plot:
         _check_plot_path(args.plot)
-    calibrations = {}
-    for path in args.profile:
-        calibration = load_calibration(path)
-        calibrations[f"{path.name} ({calibration.method})"] = calibration
+    from .lab import is_profile_set, profile_for_recording
+
+    for path in args.profile:  # a bad profile is refused before the recording is read
+        if not is_profile_set(path):
+            load_calibration(path)
     recording = load_recording(args.recording)
+    calibrations = dict(profile_for_recording(path, recording) for path in args.profile)
     report = validation_table(recording, calibrations, mag_rejection=args.mag_rejection,
                               variant=args.variant)
     if args.plot:
