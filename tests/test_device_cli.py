@@ -133,8 +133,14 @@ def test_a_full_calibration_motion_recorded_from_the_emulator_calibrates(tmp_pat
     unit = emulate(link, "--rate", "100", "--time-scale", "5", "--seconds", "13")
     done = record(link, output, "--protocol", "binary-v1", timeout=90)
     assert done.returncode == 0, done.stderr
-    unit.wait(10)
-    assert load_recording(output).duration > 55  # the unit's clock, not the wall clock
+    _, err = unit.communicate(timeout=10)
+    sent = int(re.search(r"sent (\d+) frames", err).group(1))
+    # Sample counts, not elapsed time: how much a loaded machine streams in 13 wall seconds
+    # varies (the unit's time scale is wall-clock paced); what arrived is consecutive on the
+    # unit's 100 Hz clock, none beyond what the unit sent, and enough motion to calibrate.
+    recording = load_recording(output)
+    assert 2000 <= len(recording) <= sent
+    np.testing.assert_allclose(np.diff(recording.time), 0.01, atol=1e-9)
     profile = tmp_path / "p.json"
     out = subprocess.run([*MAGCAL, "calibrate", str(output), "--method", "1", "-o", str(profile)],
                          capture_output=True, text=True, timeout=300)

@@ -15,6 +15,8 @@ from ..errors import InputError
 
 SCENARIO_NAMES = ("hard", "paper")
 MOTION_NAMES = ("calibration", "single-plane", "static", "validation", "yaw-only")
+#: ``--method`` values for people: each id with its profile name ("2 (kondo-2)").
+METHOD_NAMES = ", ".join(m.id if m.id == m.name else f"{m.id} ({m.name})" for m in METHOD_TABLE)
 
 
 def register(commands) -> None:
@@ -35,7 +37,7 @@ def register(commands) -> None:
                     "verdict is 'fail' is refused (exit 3) unless --accept-poor.")
     p.add_argument("recordings", type=Path, nargs="+", metavar="REC.csv")
     p.add_argument("--method", required=True, type=method_id, metavar="M",
-                   help="the method: " + ", ".join(f"{m.id} ({m.name})" for m in METHOD_TABLE))
+                   help=f"the method: {METHOD_NAMES}")
     p.add_argument("--init", choices=("auto", "nominal"), default="auto")
     p.add_argument("--sensor", metavar="DESC", help="sensor description id or JSON path: the "
                    "nominal start for --init nominal (default kondo-paper), and the profile's "
@@ -66,8 +68,9 @@ def method_id(text: str) -> str:
     """``--method``: a method's id, profile name or label (``2``, ``kondo-2``, ``method 2``)."""
     try:
         return method_info(text).id
-    except InputError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
+    except InputError:
+        raise argparse.ArgumentTypeError(f"unknown method '{text}': use one of {METHOD_NAMES}"
+                                         ) from None
 
 
 # -- simulate ---------------------------------------------------------------------------------
