@@ -2,9 +2,11 @@
 
 A recording is a table of synchronous samples: time, gyro (rad/s, body frame), accelerometer
 (m/s^2, body frame), raw magnetometer (magnetometer frame) and optionally a reference
-orientation. Files may be gzip-compressed (``.csv.gz``). Lines starting with ``#`` before the
-header are comments; ``# key: value`` comments are kept as metadata (unit, protocol, rate,
-error counts written by the recorder).
+orientation. A lower-rate magnetometer leaves ``mag`` NaN (empty cells in the file) on the rows
+without a field sample, all three axes or none (:attr:`Recording.has_field`), and states its
+rate in the ``mag_rate_hz`` metadata line. Files may be gzip-compressed (``.csv.gz``). Lines
+starting with ``#`` before the header are comments; ``# key: value`` comments are kept as
+metadata (unit, protocol, rate, error counts written by the recorder).
 
 Every contract violation raises :class:`~magcal.errors.InputError` with one message naming the
 file and the column or line.
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import gzip
 import io
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -77,6 +80,31 @@ class Recording:
         return 1.0 / self.sample_period
 
     @property
+    def has_field(self) -> np.ndarray:
+        """Rows with a magnetometer sample (a lower-rate magnetometer leaves the others NaN)."""
+        return np.isfinite(self.mag).all(axis=1)
+
+    @property
+    def field_mag(self) -> np.ndarray:
+        """The magnetometer samples alone (rows with a field)."""
+        return self.mag[self.has_field]
+
+    @property
+    def mag_rate_hz(self) -> float:
+        """The field's rate: the ``mag_rate_hz`` metadata line, else measured from the rows
+        with a field (the inertial rate when every row has one)."""
+        try:
+            stated = float(self.meta.get("mag_rate_hz", "nan"))
+        except ValueError:
+            stated = float("nan")
+        if stated > 0:
+            return stated
+        times = self.time[self.has_field]
+        if len(times) == len(self):
+            return self.rate_hz
+        return float((len(times) - 1) / (times[-1] - times[0])) if len(times) > 1 else float("nan")
+
+    @property
     def has_reference(self) -> bool:
         return self.ref_quat is not None or self.ref_euler_deg is not None
 
@@ -121,10 +149,22 @@ class Recording:
             columns.append(name)
             blocks.append(np.asarray(values, dtype=float)[:, None])
         table = np.hstack(blocks)
+        meta = dict(self.meta)
+        if not self.has_field.all() and "mag_rate_hz" not in meta:
+            meta["mag_rate_hz"] = f"{self.mag_rate_hz:.6g}"
         buffer = io.StringIO()
-        buffer.write(csv_header(self.meta, columns))
         np.savetxt(buffer, table, delimiter=",", fmt="%.10g")
-        return buffer.getvalue()
+        return csv_header(meta, columns) + blank_missing_field(buffer.getvalue())
+
+
+#: A row's magnetometer cells (the 8th to 10th, SENSOR_COLUMNS' order) when it has no field.
+_MISSING_FIELD = re.compile(r"^((?:[^,\n]*,){7})nan,nan,nan", re.MULTILINE)
+
+
+def blank_missing_field(rows_text: str) -> str:
+    """Rows of SENSOR_COLUMNS' order written by numpy: ``nan`` field cells left empty, as the
+    contract writes a row without a magnetometer sample."""
+    return _MISSING_FIELD.sub(r"\1,,", rows_text) if "nan" in rows_text else rows_text
 
 
 def recording_stem(path: str | Path) -> str:
@@ -190,19 +230,24 @@ def parse_recording(text: str, name: str = "recording") -> Recording:
 
     gyr = block(GYR) if GYR[0] in index else np.deg2rad(block(GYR_DEG))
     acc = block(ACC) if ACC[0] in index else block(ACC_G) * G0
+    mag = block(MAG)
     sensor = {TIME: table[:, [index[TIME]]], "gyroscope": gyr, "accelerometer": acc,
-              "magnetometer": block(MAG)}
+              "magnetometer": np.where(np.isnan(mag).all(axis=1, keepdims=True), 0.0, mag)}
     for label, values in sensor.items():
         bad = ~np.isfinite(values)
         if bad.any():
             row, col = np.argwhere(bad)[0]
             raise InputError(
-                f"{name}, line {row + header_index + 2}: {label} value is not finite "
+                f"{name}, line {row + header_index + 2}: {label} value is empty or not finite "
                 f"(NaN or inf, column {col + 1} of that sensor): remove or repair the sample"
-            )
+                + (" (a row without a field sample leaves all three mag cells empty)"
+                   * (label == "magnetometer")))
     time = table[:, index[TIME]]
     if len(time) == 0:
         raise InputError(f"{name} has a header but no samples: record some motion first")
+    if np.isnan(mag).all():
+        raise InputError(f"{name} has no magnetometer sample ({', '.join(MAG)} empty on every "
+                         "row): record with the magnetometer enabled")
     steps = np.diff(time)
     if (steps <= 0).any():
         row = int(np.argmax(steps <= 0)) + 1
@@ -212,7 +257,7 @@ def parse_recording(text: str, name: str = "recording") -> Recording:
         )
     known = {TIME, *GYR, *GYR_DEG, *ACC, *ACC_G, *MAG, *REF_EULER, *REF_QUAT}
     return Recording(
-        time=time, gyr=gyr, acc=acc, mag=block(MAG),
+        time=time, gyr=gyr, acc=acc, mag=mag,
         ref_quat=block(REF_QUAT) if all(c in index for c in REF_QUAT) else None,
         ref_euler_deg=block(REF_EULER) if all(c in index for c in REF_EULER) else None,
         extra={c: table[:, i] for c, i in index.items() if c not in known},
@@ -238,15 +283,27 @@ def _column_index(columns: list[str], name: str) -> dict[str, int]:
     return seen
 
 
+#: An empty cell (a lower-rate magnetometer's row without a field sample reads as NaN).
+_EMPTY_CELL = re.compile(r"(?:^|(?<=,))[ \t]*(?=,|$)", re.MULTILINE)
+
+
+def _readings(text: str):
+    """The rows as they are, then (only if needed) with empty cells read as NaN."""
+    yield text
+    yield _EMPTY_CELL.sub("nan", text)
+
+
 def _parse_table(lines: list[str], width: int, first_line: int, name: str) -> np.ndarray:
     rows = [ln for ln in lines if ln.strip()]
-    try:
-        table = np.loadtxt(io.StringIO("\n".join(rows)), delimiter=",", ndmin=2,
-                           dtype=float) if rows else np.empty((0, width))
-        if table.shape[1] == width:
-            return table
-    except ValueError:
-        pass
+    text = "\n".join(rows)
+    for attempt in _readings(text):
+        try:
+            table = np.loadtxt(io.StringIO(attempt), delimiter=",", ndmin=2,
+                               dtype=float) if rows else np.empty((0, width))
+            if table.shape[1] == width:
+                return table
+        except ValueError:
+            pass
     # Slow path, only to name the offending line and cell.
     for number, line in enumerate(lines, start=first_line):
         if not line.strip():
@@ -257,7 +314,7 @@ def _parse_table(lines: list[str], width: int, first_line: int, name: str) -> np
                              f"has {width}: repair or delete that line")
         for col, cell in enumerate(cells, start=1):
             try:
-                float(cell)
+                float(cell if cell.strip() else "nan")
             except ValueError:
                 raise InputError(f"{name}, line {number}, column {col}: '{cell.strip()}' is "
                                  "not a number (use '.' as decimal point)") from None

@@ -50,6 +50,9 @@ _SOFT_IRON_PATTERN = np.array([[0.0, 1.0, -0.6], [1.0, 0.0, 0.8], [-0.6, 0.8, 0.
 class SimulationConfig:
     duration_s: float = 60.0
     rate_hz: float = 100.0
+    #: A lower-rate magnetometer (None: a field sample on every row): the rows without a
+    #: field sample hold NaN, as a unit's recording does (CONTRACTS.md 2).
+    mag_rate_hz: float | None = None
     motion: str = "calibration"
     still_s: float = 3.0  # still period at the start (the "hold still" step)
     lever_arm_m: tuple[float, float, float] = (0.0, 0.0, -0.25)  # joint -> unit, body frame
@@ -212,8 +215,20 @@ class Simulator:
         s = self.sample(t)
         meta = {"source": f"magcal simulate (seed {self.seed}, motion {cfg.motion})",
                 "mag_unit": "counts", "unit_id": f"SIM-{self.seed:04d}"}
-        return Recording(t, s["gyr"], s["acc"], s["mag"], ref_quat=s["quat"],
+        mag = s["mag"]
+        if cfg.mag_rate_hz:
+            mag[~field_rows(t, cfg.mag_rate_hz)] = np.nan
+            meta["mag_rate_hz"] = f"{cfg.mag_rate_hz:g}"
+        return Recording(t, s["gyr"], s["acc"], mag, ref_quat=s["quat"],
                          ref_euler_deg=s["euler_deg"], meta=meta)
+
+
+def field_rows(time: np.ndarray, mag_rate_hz: float) -> np.ndarray:
+    """Rows a magnetometer at ``mag_rate_hz`` fills: the first inertial sample at or after each
+    of its own samples (a unit sends the latest field with the next inertial packet). The
+    field value is the one at the row's time: the simulated lag stays ``mag_lag_s``."""
+    ticks = np.floor((time - time[0]) * mag_rate_hz + 1e-9)
+    return np.diff(ticks, prepend=-1.0) > 0
 
 
 def simulate(config: SimulationConfig | None = None, seed: int = 0) -> tuple[Recording, Truth]:
@@ -238,10 +253,29 @@ def decimate(recording: Recording, factor: int) -> Recording:
     def opt(a):
         return None if a is None else a[s]
 
-    return Recording(recording.time[s], recording.gyr[s], recording.acc[s], recording.mag[s],
-                     opt(recording.ref_quat), opt(recording.ref_euler_deg),
-                     {k: v[s] for k, v in recording.extra.items()}, dict(recording.meta),
-                     recording.source)
+    out = Recording(recording.time[s], recording.gyr[s], recording.acc[s], recording.mag[s],
+                    opt(recording.ref_quat), opt(recording.ref_euler_deg),
+                    {k: v[s] for k, v in recording.extra.items()}, dict(recording.meta),
+                    recording.source)
+    return _restate_mag_rate(out)
+
+
+def decimate_field(recording: Recording, factor: int) -> Recording:
+    """Every ``factor``-th field sample, the others left NaN, every inertial row kept (the
+    same motion seen by a magnetometer ``factor`` times slower than the gyro)."""
+    rows = np.flatnonzero(recording.has_field)
+    out = recording.slice(0)
+    out.mag = recording.mag.copy()
+    out.mag[rows[np.arange(len(rows)) % factor != 0]] = np.nan
+    return _restate_mag_rate(out)
+
+
+def _restate_mag_rate(recording: Recording) -> Recording:
+    """A ``mag_rate_hz`` metadata line measured again (decimation changed the field's rate)."""
+    recording.meta.pop("mag_rate_hz", None)
+    if not recording.has_field.all():
+        recording.meta["mag_rate_hz"] = f"{recording.mag_rate_hz:.6g}"
+    return recording
 
 
 def _noise_level(signal: np.ndarray) -> np.ndarray:

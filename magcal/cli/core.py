@@ -23,6 +23,8 @@ def register(commands) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, metavar="S")
     p.add_argument("--rate", type=float, metavar="HZ")
+    p.add_argument("--mag-rate", type=float, metavar="HZ",
+                   help="a lower-rate magnetometer: rows without a field sample left empty")
     p.add_argument("--scenario", choices=SCENARIO_NAMES, default="paper")
     p.add_argument("--motion", choices=MOTION_NAMES)
     p.set_defaults(run=run_simulate)
@@ -70,9 +72,13 @@ def run_simulate(args) -> int:
     if args.truth:
         outputs.append(check_writable(args.truth, "truth file"))
     config = SCENARIOS[args.scenario].with_overrides(
-        duration_s=args.duration, rate_hz=args.rate, motion=args.motion)
+        duration_s=args.duration, rate_hz=args.rate, motion=args.motion,
+        mag_rate_hz=args.mag_rate)
     if config.duration_s <= 0 or config.rate_hz <= 0:
         raise InputError("--duration and --rate must be positive")
+    if args.mag_rate is not None and not 0 < args.mag_rate <= config.rate_hz:
+        raise InputError(f"--mag-rate must be positive and at most the inertial rate "
+                         f"({config.rate_hz:g} Hz)")
     sim = Simulator(config, args.seed)
     recording = sim.recording()
     files = {args.out: recording.to_csv_text()}
@@ -80,7 +86,8 @@ def run_simulate(args) -> int:
         files[args.truth] = sim.truth.to_json()
     write_together(files)  # both files or neither
     print(f"wrote {args.out}: {len(recording)} samples, {config.duration_s:g} s at "
-          f"{config.rate_hz:g} Hz (scenario {args.scenario}, motion {config.motion}, "
+          f"{config.rate_hz:g} Hz" + (f", field at {args.mag_rate:g} Hz" if args.mag_rate else "")
+          + f" (scenario {args.scenario}, motion {config.motion}, "
           f"seed {args.seed})" + (f"; truth in {args.truth}" if args.truth else ""))
     return 0
 

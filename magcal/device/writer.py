@@ -21,7 +21,7 @@ import numpy as np
 
 from .. import __version__, outputs
 from ..errors import InputError
-from ..recording import SENSOR_COLUMNS, csv_header, write_atomic
+from ..recording import SENSOR_COLUMNS, blank_missing_field, csv_header, write_atomic
 from ..serialise import utc_now
 
 FLUSH_INTERVAL_S = 0.5
@@ -47,6 +47,8 @@ def meta_path_for(path: str | Path) -> Path:
 
 class RecordingWriter:
     """Append ``(n, 10)`` rows ``time_s, gyr, acc, mag``; call :meth:`tick` regularly.
+
+    ``mag`` NaN on a row (a lower-rate magnetometer sent no field) is written as empty cells.
 
     Not thread-safe by itself: one thread writes (the acquisition's reader thread).
     """
@@ -79,7 +81,7 @@ class RecordingWriter:
             return
         text = io.StringIO()
         np.savetxt(text, rows[:, :10], delimiter=",", fmt=_FORMAT)
-        self._pending.append(text.getvalue())
+        self._pending.append(blank_missing_field(text.getvalue()))
         if not self.samples:
             self.first_time = float(rows[0, 0])
         self.samples += len(rows)
