@@ -100,7 +100,8 @@ def assess(recording: Recording, segment: str,
     """
     rotation = rotation_per_axis_deg(recording) if len(recording) > 1 else np.zeros(3)
     fraction = np.clip(rotation / ROTATION_TARGET_DEG, 0.0, 1.0)
-    counts = (coverage_counts(calibration.apply(recording.mag)) if calibration and len(recording)
+    field = recording.field_mag  # a lower-rate magnetometer fills only some rows
+    counts = (coverage_counts(calibration.apply(field)) if calibration and len(field)
               else np.zeros(N_REGIONS, dtype=int))
     covered = float(100.0 * np.mean(counts > 0))
     reason = calibration_refusal(recording)

@@ -34,6 +34,15 @@ The norm threshold stays at VQF's 10 %: rooms are not homogeneous to better than
 real phone trials' calibrated norm varies by +-10 % without a disturbance), so tightening it
 rejects the room. Without a profile, with a profile that states no field-norm numbers, with
 ``r`` above a third of the threshold or with a ``fail`` verdict, VQF's defaults are kept.
+
+A lower-rate magnetometer (rows without a field sample, CONTRACTS.md 2): VQF takes one
+magnetometer sample per gyro sample. Its real-time filter skips a ``[0, 0, 0]`` sample, but
+its offline filter does not (it turns every sample into a heading disagreement, ``atan2(0,
+0) = 0`` for a zero one, and filters those), and a NaN would poison either. So every row
+without a field gets the last field sample turned into that row's body frame by the gyro
+(:func:`hold_field`): no heading information is invented, VQF runs at the inertial rate on
+every row, and its magnetometer gain (set by a time constant) weighs the field per second as
+at full rate.
 """
 
 from __future__ import annotations
@@ -234,6 +243,31 @@ def _magnetometer_input(recording: Recording, calibration: Calibration | None,
     if not use_mag:
         return None, "none"
     if calibration is None:
-        return np.ascontiguousarray(recording.mag, dtype=float), "raw (no calibration)"
-    return (np.ascontiguousarray(calibration.apply(recording.mag)),
-            f"calibrated ({calibration.method})")
+        field, source = recording.mag, "raw (no calibration)"
+    else:
+        field, source = calibration.apply(recording.mag), f"calibrated ({calibration.method})"
+    if not recording.has_field.all():
+        field = hold_field(recording, field, turn=calibration is not None)
+        source += (f", field at {recording.mag_rate_hz:.4g} Hz held between samples"
+                   + " (turned by the gyro)" * (calibration is not None))
+    return np.ascontiguousarray(field, dtype=float), source
+
+
+def hold_field(recording: Recording, field: np.ndarray, turn: bool = True) -> np.ndarray:
+    """``field`` on every row: a row without a sample gets the last sample before it (the
+    first sample for the rows before that). ``turn``: ``field`` is the calibrated body-frame
+    field, turned by the gyro's rotation since that sample, ``m_k = R_k^T R_j m_j`` with ``R``
+    the integrated gyro; otherwise (raw readings, whose offset does not turn) held as is."""
+    has = recording.has_field
+    last = np.maximum.accumulate(np.where(has, np.arange(len(has)), -1))
+    last[last < 0] = np.argmax(has)
+    missing = ~has
+    held = np.array(field, dtype=float)
+    source = last[missing]
+    held[missing] = held[source]
+    if turn:
+        rate = (recording.gyr[1:] + recording.gyr[:-1]) / 2
+        steps = Rotation.from_rotvec(rate * np.diff(recording.time)[:, None])
+        relative = Rotation.concatenate([Rotation.identity(), cumulative_product(steps)])
+        held[missing] = relative[missing].inv().apply(relative[source].apply(held[source]))
+    return held

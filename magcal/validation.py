@@ -184,7 +184,10 @@ def score(name: str, estimate: PostureEstimate, q_ref: np.ndarray,
 
 def consistency(name: str, field: np.ndarray, recording: Recording,
                 still: np.ndarray) -> ConsistencyRow:
-    norm = np.linalg.norm(field, axis=1)
+    """Over the rows with a field sample (``still_samples`` counts the still ones among them)."""
+    has = recording.has_field
+    still = still & has
+    norm = np.linalg.norm(field[has], axis=1)
     # Dip: angle of the field below the horizontal plane (the accelerometer points up).
     dip = 90.0 - angle_between_deg(field[still], -recording.acc[still])
     nan = float("nan")
@@ -224,8 +227,9 @@ def validation_table(recording: Recording, calibrations: dict[str, Calibration] 
     checks = [consistency("no calibration (raw)", recording.mag, recording, still)]
     checks += [consistency(name, cal.apply(recording.mag), recording, still)
                for name, cal in calibrations.items()]
-    notes = [f"Still samples for the dip: {int(still.sum())} (averaged rate < {STILL_RAD_S} "
-             f"rad/s, |acc| within {STILL_ACC_M_S2} m/s^2 of g)."]
+    notes = [f"Still samples for the dip: {checks[0].still_samples} (averaged rate < "
+             f"{STILL_RAD_S} rad/s, |acc| within {STILL_ACC_M_S2} m/s^2 of g"
+             + (", with a field sample" if not recording.has_field.all() else "") + ")."]
     q_ref = reference_quaternions(recording)
     scored = moving_mask(recording) & (np.isfinite(q_ref[:, 0]) if q_ref is not None else False)
     report = ValidationReport(recording.name, len(recording), int(scored.sum()),

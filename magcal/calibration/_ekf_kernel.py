@@ -59,14 +59,16 @@ def log_so3(rot):
     " b1, i8, f8[::1])"))
 def ekf_pass(gyr, mag, dt, x0, p0, alignment0, q_field, r_mag, r_norm, gate_nis,
              exact_propagation, history_stride, gain_floor):
-    """Run the filter once over all samples.
+    """Run the filter once over all samples: propagate on every gyro interval, update on
+    the rows whose ``mag`` is finite (NaN: no field sample on that row).
 
     ``gain_floor`` (per axis, 0 to disable) projects the sensitivities back to positive values:
     ``(G, m)`` and ``(-G, -m)`` explain the readings equally well, and a filter started far
     away (the paper's nominal values) otherwise slides into that mirror solution.
 
     Returns ``(x, P, alignment, history, sigma_history, nis_sum, n_gated, residual_sq,
-    status, status_index)``; history rows hold the parameter estimates (``G, B`` and, for
+    status, status_index)`` (``nis_sum`` and ``residual_sq`` summed over the rows with a
+    field); history rows hold the parameter estimates (``G, B`` and, for
     method 2, the alignment's rotation vector) every ``history_stride`` samples.
     """
     n_state = x0.shape[0]
@@ -82,7 +84,7 @@ def ekf_pass(gyr, mag, dt, x0, p0, alignment0, q_field, r_mag, r_norm, gate_nis,
     for i in range(3):
         r[i, i] = r_mag[i]
     r[3, 3] = r_norm
-    nis_sum, window_nis, n_gated = 0.0, 0.0, 0
+    nis_sum, window_nis, n_gated, n_updates = 0.0, 0.0, 0, 0
     residual_sq = np.zeros(3)
     eye = np.eye(n_state)
     for k in range(n):
@@ -103,58 +105,62 @@ def ekf_pass(gyr, mag, dt, x0, p0, alignment0, q_field, r_mag, r_norm, gate_nis,
             p = f @ p @ f.T
             for i in range(3):
                 p[i, i] += q_field * dt[k] ** 2
-        # --- update with [M, |m|^2 = 1]
-        m, g, b = x[:3], x[3:6], x[6:9]
-        h = np.zeros((4, n_state))
-        innovation = np.empty(4)
-        for i in range(3):
-            h[i, i] = g[i]
-            h[i, 3 + i] = m[i]
-            h[i, 6 + i] = 1.0
-            h[3, i] = 2.0 * m[i]
-            innovation[i] = mag[k, i] - (g[i] * m[i] + b[i])
-            residual_sq[i] += innovation[i] ** 2
-        innovation[3] = 1.0 - (m[0] ** 2 + m[1] ** 2 + m[2] ** 2)
-        pht = p @ h.T
-        s = h @ pht + r
-        s_inv = np.linalg.inv(s)
-        nis = innovation @ s_inv @ innovation
-        nis_sum += nis
-        window_nis += nis
-        if (k + 1) % NIS_WINDOW == 0:
-            if window_nis / NIS_WINDOW > NIS_EXPLODED:
-                return (x, p, alignment, history, sigma_history, nis_sum, n_gated,
-                        residual_sq, EXPLODING_INNOVATIONS, k)
-            window_nis = 0.0
-        r_used = r
-        if nis > gate_nis:
-            # An outlier (local disturbance): down-weight it rather than skip it, so that the
-            # field state keeps being corrected and one bad stretch cannot cascade.
-            n_gated += 1
-            r_used = r * (nis / gate_nis)
-            s_inv = np.linalg.inv(h @ pht + r_used)
-        gain = pht @ s_inv
-        x += gain @ innovation
-        joseph = eye - gain @ h
-        p = joseph @ p @ joseph.T + gain @ r_used @ gain.T
-        if with_alignment:
-            alignment = alignment @ exp_so3(x[9:12])
-            x[9:12] = 0.0
-        p = 0.5 * (p + p.T)
-        # --- divergence checks
-        for i in range(n_state):
-            if not np.isfinite(x[i]):
-                return (x, p, alignment, history, sigma_history, nis_sum, n_gated,
-                        residual_sq, NOT_FINITE, k)
-            if not p[i, i] > 0.0:
-                return (x, p, alignment, history, sigma_history, nis_sum, n_gated,
-                        residual_sq, NOT_POSITIVE_DEFINITE, k)
-        for i in range(3):
-            if x[3 + i] < gain_floor[i]:  # far start: project onto positive sensitivities
-                x[3 + i] = gain_floor[i]
-            if not x[3 + i] > 0.0:
-                return (x, p, alignment, history, sigma_history, nis_sum, n_gated,
-                        residual_sq, NONPHYSICAL_GAIN, k)
+        # --- update with [M, |m|^2 = 1] where the row has a field sample (a lower-rate
+        # magnetometer leaves the others NaN: they are propagated through)
+        if np.isfinite(mag[k, 0]):
+            m, g, b = x[:3], x[3:6], x[6:9]
+            h = np.zeros((4, n_state))
+            innovation = np.empty(4)
+            for i in range(3):
+                h[i, i] = g[i]
+                h[i, 3 + i] = m[i]
+                h[i, 6 + i] = 1.0
+                h[3, i] = 2.0 * m[i]
+                innovation[i] = mag[k, i] - (g[i] * m[i] + b[i])
+                residual_sq[i] += innovation[i] ** 2
+            innovation[3] = 1.0 - (m[0] ** 2 + m[1] ** 2 + m[2] ** 2)
+            pht = p @ h.T
+            s = h @ pht + r
+            s_inv = np.linalg.inv(s)
+            nis = innovation @ s_inv @ innovation
+            nis_sum += nis
+            window_nis += nis
+            n_updates += 1
+            if n_updates % NIS_WINDOW == 0:
+                if window_nis / NIS_WINDOW > NIS_EXPLODED:
+                    return (x, p, alignment, history, sigma_history, nis_sum, n_gated,
+                            residual_sq, EXPLODING_INNOVATIONS, k)
+                window_nis = 0.0
+            r_used = r
+            if nis > gate_nis:
+                # An outlier (local disturbance): down-weight it rather than skip it, so
+                # that the field state keeps being corrected and one bad stretch cannot
+                # cascade.
+                n_gated += 1
+                r_used = r * (nis / gate_nis)
+                s_inv = np.linalg.inv(h @ pht + r_used)
+            gain = pht @ s_inv
+            x += gain @ innovation
+            joseph = eye - gain @ h
+            p = joseph @ p @ joseph.T + gain @ r_used @ gain.T
+            if with_alignment:
+                alignment = alignment @ exp_so3(x[9:12])
+                x[9:12] = 0.0
+            p = 0.5 * (p + p.T)
+            # --- divergence checks
+            for i in range(n_state):
+                if not np.isfinite(x[i]):
+                    return (x, p, alignment, history, sigma_history, nis_sum, n_gated,
+                            residual_sq, NOT_FINITE, k)
+                if not p[i, i] > 0.0:
+                    return (x, p, alignment, history, sigma_history, nis_sum, n_gated,
+                            residual_sq, NOT_POSITIVE_DEFINITE, k)
+            for i in range(3):
+                if x[3 + i] < gain_floor[i]:  # far start: project onto positive gains
+                    x[3 + i] = gain_floor[i]
+                if not x[3 + i] > 0.0:
+                    return (x, p, alignment, history, sigma_history, nis_sum, n_gated,
+                            residual_sq, NONPHYSICAL_GAIN, k)
         if k % history_stride == 0:
             row = k // history_stride
             history[row, :6] = x[3:9]

@@ -26,8 +26,10 @@ def _constraint_matrix() -> np.ndarray:
 
 
 def fit_ellipsoid(mag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Centre ``b`` and symmetric positive-definite ``S`` with ``|S^-1 (M - b)| ~ 1``."""
+    """Centre ``b`` and symmetric positive-definite ``S`` with ``|S^-1 (M - b)| ~ 1``, fitted
+    to the rows with a field sample (a lower-rate magnetometer leaves the others NaN)."""
     mag = np.asarray(mag, dtype=float)
+    mag = mag[np.isfinite(mag).all(axis=1)]
     centre0, scale0 = mag.mean(axis=0), mag.std()  # conditioning: work on ~unit data
     x, y, z = ((mag - centre0) / scale0).T
     design = np.array([x * x, y * y, z * z, 2 * y * z, 2 * x * z, 2 * x * y,

@@ -30,6 +30,7 @@ MIN_FIELD_THICKNESS = 0.05  # thinnest / widest spread of the raw readings (sqrt
 #: Largest acceptable 1-sigma: offset and gain relative to the field, alignment in degrees.
 MAX_RELATIVE_SIGMA = 0.01
 MAX_ALIGNMENT_SIGMA_DEG = 1.0
+MIN_FIELD_SAMPLES = 50  # rows with a field (a lower-rate magnetometer fills only some)
 AXIS_NAMES = ("x", "y", "z")
 FIX_MOTION = ("rotate the segment back and forth about all three axes (also tilt it forward "
               "and sideways)")
@@ -39,7 +40,7 @@ def excitation_summary(recording: Recording) -> dict:
     """The numbers the checks judge, for the profile's quality section."""
     dt = np.diff(recording.time)
     spread = rotation_axis_spread(recording)
-    field = np.sqrt(np.clip(np.linalg.eigvalsh(np.cov(recording.mag.T)), 0.0, None))
+    field = np.sqrt(np.clip(np.linalg.eigvalsh(np.cov(recording.field_mag.T)), 0.0, None))
     rotation = np.sum(np.linalg.norm(recording.gyr[1:], axis=1) * dt)
     axes = int(np.sum(spread >= MIN_SECOND_AXIS_RATIO * spread[0])) if spread[0] > 0 else 0
     return {"total_rotation_deg": float(np.degrees(rotation)), "rotation_axes_seen": axes,
@@ -48,6 +49,11 @@ def excitation_summary(recording: Recording) -> dict:
 
 def check_excitation(recording: Recording) -> dict:
     """Refuse degenerate motion (CalibrationRefused, exit 3); returns :func:`excitation_summary`."""
+    n_field = int(np.count_nonzero(recording.has_field))
+    if n_field < MIN_FIELD_SAMPLES:
+        raise CalibrationRefused(
+            f"only {n_field} magnetometer samples in {recording.duration:.0f} s (at least "
+            f"{MIN_FIELD_SAMPLES} are needed): record a longer motion", cause="few-field-samples")
     summary = excitation_summary(recording)
     if summary["total_rotation_deg"] < MIN_TOTAL_ROTATION_DEG:
         raise CalibrationRefused(
@@ -61,7 +67,7 @@ def check_excitation(recording: Recording) -> dict:
             "unobservable; also tilt the segment forward and sideways",
             cause="single-axis-rotation")
     if summary["field_thickness"] < MIN_FIELD_THICKNESS:
-        axis = _normal_axis(recording.mag)
+        axis = _normal_axis(recording.field_mag)
         raise CalibrationRefused(
             f"the field direction stayed in one plane (the readings hardly change along the "
             f"magnetometer's {axis} axis): the {axis} offset and gain are unobservable; "

@@ -89,7 +89,9 @@ class KondoSettings:
 
 
 def estimate_mag_noise(mag: np.ndarray) -> np.ndarray:
-    """Per-axis 1-sigma noise from second differences (robust to the slow motion signal)."""
+    """Per-axis 1-sigma noise from second differences (robust to the slow motion signal); rows
+    without a field sample (NaN) are left out."""
+    mag = mag[np.isfinite(mag).all(axis=1)]
     second = np.diff(mag, n=2, axis=0)
     mad = np.median(np.abs(second - np.median(second, axis=0)), axis=0)
     noise = 1.4826 * mad / np.sqrt(6.0)
@@ -105,7 +107,11 @@ def run_kondo(recording: Recording, method: int, sensitivity0: np.ndarray,
 
     A start close to the answer runs at the estimated noise from the first pass. Should that
     diverge (a long still stretch lets the filter grow overconfident before the motion
-    starts), it is run once more with the far start's gentle annealing passes."""
+    starts), it is run once more with the far start's gentle annealing passes.
+
+    A lower-rate magnetometer's rows without a field are propagated through (the filter
+    starts at the first field sample)."""
+    recording = recording.slice(int(np.argmax(recording.has_field)))
     try:
         return _estimate(recording, method, sensitivity0, offset0, init, init_sigma_rel,
                          far_start, settings)
@@ -147,8 +153,9 @@ def _estimate(recording, method, sensitivity0, offset0, init, init_sigma_rel, fa
         snapshots.append(_snapshot(params, alignment, np.diag(p)[3:], n_align))
         moved, settled = _movement(snapshots[-2], snapshots[-1], x[3:6], settings)
         history.append({"hist": hist, "sigma": sigma_hist})
-        passes.append({"pass": n_pass, "nis_mean": nis_sum / len(mag), "gated": int(n_gated),
-                       "innovation_rms": np.sqrt(residual_sq / len(mag)).tolist(),
+        n_field = int(np.count_nonzero(recording.has_field))
+        passes.append({"pass": n_pass, "nis_mean": nis_sum / n_field, "gated": int(n_gated),
+                       "innovation_rms": np.sqrt(residual_sq / n_field).tolist(),
                        "mag_noise": mag_noise.tolist(), "max_change_sigma": moved,
                        "noise_inflation": inflation})
         p_params = p[3:, 3:] * settings.pass_inflation

@@ -85,8 +85,9 @@ def motion_numbers(recording: Recording) -> dict:
 
 
 def field_numbers(recording: Recording, calibration: Calibration) -> dict:
-    """How well a calibration explains the readings: norm residual, spread, coverage."""
-    m = calibration.apply(recording.mag)
+    """How well a calibration explains the readings (those rows with a field sample): norm
+    residual, spread, coverage."""
+    m = calibration.apply(recording.field_mag)
     norm = np.linalg.norm(m, axis=1)
     return {
         "residual_rms": float(np.sqrt(np.mean((norm - 1.0) ** 2))),

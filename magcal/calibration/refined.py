@@ -96,11 +96,12 @@ def run_refined(recording: Recording, settings: RefinedSettings = RefinedSetting
     mag_noise = _noise(settings.mag_noise, mag)
     gyro_noise = _noise(settings.gyro_noise, gyr)
     start = start or ellipsoid_calibration(mag)
-    room = _room_field(start.apply(mag), settings)
+    room = _room_field(start.apply(mag), settings)  # False too where there is no field
     params, n_gated = _filter_stage(gyr, mag, dt, room, start, mag_noise, gyro_noise, settings)
     params, cov, batch = _batch_stage(gyr, mag, dt, room, params, mag_noise, gyro_noise,
                                       settings, int(round(settings.window_s * recording.rate_hz)))
-    rejected = {"field_norm": int(np.sum(~room)), "residual_outliers": batch.pop("outliers"),
+    rejected = {"field_norm": int(np.sum(recording.has_field & ~room)),
+                "residual_outliers": batch.pop("outliers"),
                 "filter_gated": int(n_gated)}
     return _result(params, cov, batch, rejected, mag_noise, gyro_noise, settings)
 
@@ -111,10 +112,11 @@ def _noise(setting: float | None, signal: np.ndarray) -> np.ndarray:
 
 
 def _room_field(m: np.ndarray, settings: RefinedSettings) -> np.ndarray:
-    """Samples whose field norm is the room's (robust centre and spread of ``|m|``)."""
+    """Samples whose field norm is the room's (robust centre and spread of ``|m|``); rows
+    without a field sample (NaN) are not."""
     norm = np.linalg.norm(m, axis=1)
-    centre = np.median(norm)
-    spread = 1.4826 * np.median(np.abs(norm - centre))
+    centre = np.nanmedian(norm)
+    spread = 1.4826 * np.nanmedian(np.abs(norm - centre))
     limit = max(settings.norm_jump_sigma * spread, settings.norm_jump_min * centre)
     return np.abs(norm - centre) <= limit
 
@@ -158,7 +160,11 @@ class _Problem:
         self.gyr, self.mag, self.dt = gyr, mag, dt
         self.inv_sigma = 1.0 / mag_noise
         n = len(mag)
-        self.window_start = np.unique(np.append(np.arange(0, n, max(window, 2)), n))
+        # each window starts on a field sample (its direction is centred on that reading)
+        with_field = np.flatnonzero(np.isfinite(mag).all(axis=1))
+        starts = np.searchsorted(with_field, np.arange(with_field[0], n, max(window, 2)))
+        self.window_start = np.unique(np.append(with_field[starts[starts < len(with_field)]],
+                                                n))
         self.n_windows = len(self.window_start) - 1
         self.directions = np.zeros((self.n_windows, 3))
 

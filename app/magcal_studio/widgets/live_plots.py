@@ -2,13 +2,15 @@
 
 The curves are created once; every ``REDRAW_MS`` the latest window of samples is fetched from
 the acquisition's ring buffer (without consuming it) and handed to ``setData``. pyqtgraph's
-peak downsampling and clip-to-view keep a redraw cheap whatever the rate.
+peak downsampling and clip-to-view keep a redraw cheap whatever the rate. The magnetometer's
+curves join its own samples only (a lower-rate field leaves the other rows NaN).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
+import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import QEvent, QObject, QTimer
 from PySide6.QtWidgets import QDoubleSpinBox, QVBoxLayout, QWidget
@@ -90,7 +92,10 @@ class LivePlots(QWidget):
             return
         t = samples.time - samples.time[-1]  # seconds before now
         for key, curves in self.curves.items():
-            values = getattr(samples, key)
+            values, times = getattr(samples, key), t
+            if key == "mag":  # a lower-rate magnetometer: NaN rows would cut the curve apart
+                has_field = np.isfinite(values).all(axis=1)
+                values, times = values[has_field], t[has_field]
             for axis, curve in enumerate(curves):
-                curve.setData(t, values[:, axis])
+                curve.setData(times, values[:, axis])
         self.redraws += 1
