@@ -216,6 +216,8 @@ def test_nan_rows_and_lower_rate_field_rows(real_mag, tmp_path, capsys):
                 if k % 4 == 0 and k not in dropped]
     assert len(field) == 100 - 2
     assert [float(r["mag_y"]) for r in field] == [float(v) for v in expected]
+    loaded = load_recording(tmp_path / "lr.csv")        # the recording contract takes it
+    assert loaded.has_field.sum() == len(field) and loaded.mag_rate_hz == 100.0
 
 
 def test_several_sensors_of_one_take_share_the_counter_origin(real_mag, tmp_path, capsys):
@@ -382,3 +384,29 @@ def test_apdm_take_calibrates_and_goes_to_opensense(vendor, tmp_path, capsys):
     header, time, columns = read_sto(tmp_path / "take.sto")
     assert list(columns) == ["lumbar_imu", "femur_l_imu", "tibia_r_imu"]
     assert len(time) == len(sims[0]) and float(header["DataRate"]) == pytest.approx(128)
+
+
+def test_lower_rate_field_export_imports_and_calibrates_as_the_recording(tmp_path, capsys):
+    """An MTi's export with a 50 Hz field under 200 Hz inertial data (empty Mag cells between
+    field samples): imported with an empty field on those rows, it calibrates as the
+    simulation it was written from."""
+    from tests.test_lab_formats import write_mt_export
+
+    sim = tmp_path / "sim.csv"
+    assert main(["simulate", str(sim), "--duration", "40", "--rate", "200", "--mag-rate", "50",
+                 "--seed", "5"]) == 0
+    export = write_mt_export(tmp_path / "mti-000_00B4A001.txt", load_recording(sim))
+    export.write_text(re.sub(r"\tnan(?=\t|$)", "\t", export.read_text(), flags=re.M))
+    _, header, rows = mt_table(export)
+    empty = sum(1 for r in rows if r[header.index("Mag_X")] == "")
+    assert empty == 3 * len(rows) // 4                 # three rows in four have no field
+    status, out, err = run(capsys, "import", export, "--from", "xsens", "-o", tmp_path / "i.csv")
+    assert status == 0, err
+    imported = load_recording(tmp_path / "i.csv")
+    assert len(imported) == len(rows) and imported.meta["mag_rate_hz"] == "50"
+    for source, profile in ((sim, "direct.json"), (tmp_path / "i.csv", "via.json")):
+        status, _, err = run(capsys, "calibrate", source, "--method", "2", "-o",
+                             tmp_path / profile)
+        assert status == 0, err
+    np.testing.assert_allclose(profile_numbers(tmp_path / "via.json"),
+                               profile_numbers(tmp_path / "direct.json"), rtol=1e-6, atol=1e-8)

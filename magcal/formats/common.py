@@ -82,7 +82,7 @@ def kept_rows(time: np.ndarray, gyr: np.ndarray, acc: np.ndarray,
 
 def field_meta(recording: Recording, name: str, remedy: str) -> dict[str, str]:
     """``mag_rate_hz`` for a recording with rows without a field; refused with none at all."""
-    has_field = np.isfinite(recording.mag).all(axis=1)
+    has_field = recording.has_field
     if not has_field.any():
         raise InputError(f"{name}: the magnetometer columns hold no number: {remedy}")
     if has_field.all():
