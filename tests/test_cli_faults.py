@@ -78,6 +78,21 @@ def test_a_recording_whose_unit_the_set_lacks_is_refused(unit_set, tmp_path, cap
     assert not (tmp_path / "x.sto").exists()
 
 
+def test_a_refused_unit_of_the_set_matters_only_to_its_recording(unit_set, tmp_path, capsys):
+    folder, paths = unit_set
+    doc = json.loads((folder / "profiles" / "set.json").read_text())
+    doc["profiles"][1].update(profile=None, verdict="fail", refused="too little rotation")
+    refused_set = folder / "profiles" / "refused-set.json"
+    refused_set.write_text(json.dumps(doc))
+    status, _, err = run(capsys, "posture", paths[0], paths[2], "--profile", refused_set,
+                         "--format", "opensense", "-o", tmp_path / "ok.sto")
+    assert status == 0, err
+    status, _, err = run(capsys, "posture", paths[0], paths[1], "--profile", refused_set,
+                         "--format", "opensense", "-o", tmp_path / "no.sto")
+    assert status == 2 and "unit 00B421E6 was refused (too little rotation)" in err
+    assert not (tmp_path / "no.sto").exists()
+
+
 # -- fault 9: the command line as the README promises it -------------------------------------
 
 def test_method_takes_the_profile_names(unit_set, tmp_path, capsys):
