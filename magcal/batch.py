@@ -113,48 +113,39 @@ class TrialJob:
 def process_trial(job: TrialJob) -> dict:
     """Orientations of one trial: one posture CSV per recording and the OpenSense ``.sto``;
     a record ``{units, frames, status, outputs}``, never an exception for bad data."""
-    from .formats.opensense import common_time_base, write_sto
+    from .formats.opensense import write_take
     from .posture import fuse_vqf
     from .profile import load_calibration
     from .recording import load_recording
-    from .segments import opensense_column
 
     record = {"units": len(job.recordings), "frames": 0, "status": "ok", "outputs": []}
     try:
         profiles = dict(job.profiles)
-        series, names, missing = [], [], []
+        recordings, estimates, missing = [], [], []
         for path in job.recordings:
             recording = load_recording(path)
             unit = recording.meta.get("unit_id") or recording_stem(path)
-            calibration = load_calibration(profiles[unit]) if unit in profiles else None
-            if calibration is None:
+            if unit not in profiles:
                 missing.append(unit)
                 continue
-            estimate = fuse_vqf(recording, calibration, mag_rejection=job.options.mag_rejection,
+            estimate = fuse_vqf(recording, load_calibration(profiles[unit]),
+                                mag_rejection=job.options.mag_rejection,
                                 variant=job.options.variant)
-            posture_csv = estimate.save(job.posture_dir / f"{recording_stem(path)}.posture.csv")
-            record["outputs"].append(posture_csv)
-            series.append((estimate.time, estimate.quat))
-            names.append(opensense_column(recording.meta.get("segment") or unit))
-        if series:
-            rate = 1.0 / float(_median_step(series[0][0]))
-            time_base, quats = common_time_base(series, names)
-            write_sto(job.sto, time_base, dict(zip(names, quats, strict=True)), rate)
+            record["outputs"].append(estimate.save(
+                job.posture_dir / f"{recording_stem(path)}.posture.csv"))
+            recordings.append(recording)
+            estimates.append(estimate)
+        if estimates:
+            time_base, _, _ = write_take(job.sto, recordings, estimates)
             record["outputs"].append(job.sto)
             record["frames"] = len(time_base)
         if missing:
-            record["status"] = (f"left out (no good profile): {', '.join(missing)}" if series
+            record["status"] = (f"left out (no good profile): {', '.join(missing)}" if estimates
                                 else f"failed: no good profile for {', '.join(missing)}")
     except MagcalError as exc:
         record["status"] = f"failed: {exc}"
     record["outputs"] = [str(p) for p in record["outputs"]]
     return record
-
-
-def _median_step(time_s) -> float:
-    import numpy as np
-
-    return float(np.median(np.diff(time_s)))
 
 
 # -- the manifest ----------------------------------------------------------------------------

@@ -51,6 +51,8 @@ from ..segments import opensense_column
 OPENSIM_VERSION = "4.5"
 #: Same sample times when every time stamp agrees to this (seconds).
 SAME_TIME_S = 1e-9
+#: The stated rate is written as DataRate when it agrees with the samples to this fraction.
+RATE_AGREEMENT = 0.01
 COLUMN_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 
@@ -74,6 +76,28 @@ def sensor_columns(recordings) -> tuple[list[str], list[str]]:
         raise InputError(f"two recordings would both be column {', '.join(repeated)}: each "
                          "unit needs its own segment (# segment: line, or import --segment)")
     return names, notes
+
+
+def write_take(path: str | Path, recordings, estimates) -> tuple[np.ndarray, list[str],
+                                                                 list[str]]:
+    """One OpenSense file of several recordings' orientations (each a PostureEstimate): a
+    column each (:func:`sensor_columns`) on the common time base, ``DataRate`` the first
+    recording's stated rate where its samples agree, else the measured one. Returns the time
+    base, the column names and the notes about them."""
+    names, notes = sensor_columns(recordings)
+    time, quats = common_time_base([(e.time, e.quat) for e in estimates], names)
+    write_sto(path, time, dict(zip(names, quats, strict=True)), data_rate(recordings[0], time))
+    return time, names, notes
+
+
+def data_rate(recording, time: np.ndarray) -> float:
+    """The recording's ``# rate_hz:`` where it agrees with ``time`` to 1 %, else measured."""
+    measured = 1.0 / float(np.median(np.diff(time))) if len(time) > 1 else 0.0
+    try:
+        nominal = float(recording.meta.get("rate_hz", "nan"))
+    except ValueError:
+        nominal = float("nan")
+    return nominal if abs(nominal - measured) <= RATE_AGREEMENT * measured else measured
 
 
 def sto_text(time: np.ndarray, columns: dict[str, np.ndarray], rate_hz: float) -> str:
