@@ -91,7 +91,7 @@ def still_samples(recording: Recording) -> np.ndarray:
     still = np.zeros(n, dtype=bool)
     if n < length:
         return still
-    field_rows = np.isfinite(recording.mag).all(axis=1)
+    field_rows = recording.has_field
     signals = [(recording.gyr, np.ones(n, bool)), (recording.acc, np.ones(n, bool)),
                (recording.mag, field_rows)]
     limits = [STILL_NOISE_FACTOR * estimate_mag_noise(s[rows]) for s, rows in signals]
@@ -177,7 +177,7 @@ def _windows(recording: Recording) -> tuple[np.ndarray, np.ndarray]:
     reading (a lower-rate magnetometer leaves rows without one), ``OVERLAP`` of them
     starting within each window's length: every reading is the end of one window and the
     start of another, where consecutive windows alone would use two readings a window."""
-    rows = np.flatnonzero(np.isfinite(recording.mag).all(axis=1))
+    rows = np.flatnonzero(recording.has_field)
     if len(rows) < 2:
         return np.zeros(0, int), np.zeros(0, int)
     times = recording.time[rows]

@@ -5,41 +5,40 @@ Import).
 
 Posture for OpenSense, one recording or a set (one column per unit, on a common time base):
 
-- column name: ``<segment>_imu`` from the recording's ``# segment:`` line; without one, the
-  unit id (``<unit_id>_imu``), else the file stem, with a note to set the segment (the IMU
-  placer attaches a column to the model body named before ``_imu``). Two columns with one
-  name are refused.
-- profiles pair with recordings one to one: by ``unit_id`` when every recording and every
-  profile names one (recordings' ids distinct), else in the order given. A profile set
-  (``set.json`` from ``calibrate ... -o DIR``) given as the only ``--profile`` pairs by unit id.
+- column name: ``<label>_imu``, the label from the recording's ``# segment:`` line by
+  :func:`magcal.segments.column_label` (``left thigh`` -> ``femur_l_imu``); without one, from
+  the unit id, else the file stem, with a note to set the segment (the IMU placer attaches a
+  column to the model body named before ``_imu``). Two columns with one name are refused.
+- profiles pair with recordings: by ``unit_id`` when every recording and every profile names
+  one (recordings' ids distinct), else one to one in the order given. A profile set
+  (``set.json`` from ``calibrate ... -o DIR``) given as the only ``--profile`` pairs by unit
+  id and may hold more units than the trial's recordings. Recordings naming one unit id twice
+  are warned about.
 """
 
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
-
-import numpy as np
 
 from ..errors import InputError
 from ..formats import IMPORT_FORMATS
 from ..formats.importer import import_files
-from ..formats.opensense import common_time_base, write_sto
+from ..formats.opensense import sensor_columns, write_take
 from ..outputs import check_writable
-from ..profile import calibration_from_profile, read_profile
+from ..profile import calibration_from_profile, load_calibration, read_profile
 from ..recording import load_recording
-
-#: The header rate is written as DataRate when it agrees with the samples to this fraction.
-RATE_AGREEMENT = 0.01
+from .core import warn_repeated_units
 
 
 def register(commands) -> None:
     p = commands.add_parser(
-        "import", help="vendor exports (Xsens MT Manager, delimited text) to recordings",
+        "import", help="vendor exports (Xsens MT Manager, APDM, delimited text) to recordings",
         description="Convert lab exports to the recording contract. --from xsens: MT Manager "
-                    "ASCII exports, one file or a take (<take>-000_<DeviceId>.txt, one per "
-                    "sensor) into a folder of <DeviceId>.csv. --from columns: comma, "
+                    "ASCII exports (tab, comma, semicolon or space delimited), one file or a "
+                    "take (<take>-000_<DeviceId>.txt, one per sensor) into a folder of "
+                    "<DeviceId>.csv. --from apdm: APDM CSV exports (Format=7 or labelled), "
+                    "one <label>.csv per sensor into a folder. --from columns: comma, "
                     "semicolon or tab separated text with a column map.")
     p.add_argument("files", nargs="+", type=Path, metavar="FILE")
     p.add_argument("--from", dest="source_format", required=True, choices=IMPORT_FORMATS)
@@ -48,6 +47,9 @@ def register(commands) -> None:
                         "mag=mx,my,mz:uT, or a JSON mapping file")
     p.add_argument("--delimiter", metavar="SEP",
                    help="columns only: comma, semicolon or tab (default: from the header)")
+    p.add_argument("--rate", type=float, metavar="HZ",
+                   help="xsens only: the update rate of an export whose SampleTimeFine is "
+                        "empty or missing and that has no '// Update Rate:' line")
     p.add_argument("--segment", action="append", default=[], metavar="[UNIT=]SEGMENT",
                    help="body segment (# segment:, OpenSense's <segment>_imu); UNIT=SEGMENT "
                         "for one unit of several (repeat)")
@@ -58,12 +60,10 @@ def register(commands) -> None:
 
 
 def run_import(args) -> int:
-    if args.source_format == "xsens" and (args.map or args.delimiter):
-        raise InputError("--map and --delimiter are for --from columns; MT Manager exports "
-                         "name their own columns")
     written = import_files(args.files, args.source_format, args.output,
                            column_map=args.map, delimiter=args.delimiter,
-                           segments=args.segment, athlete_id=args.athlete_id)
+                           segments=args.segment, athlete_id=args.athlete_id,
+                           rate_hz=args.rate)
     for result, output in written:
         print(f"{result.source.name} -> {output}: {result.describe()}")
     return 0
@@ -88,14 +88,11 @@ def run_posture_opensense(args) -> int:
     check_writable(args.output)
     recordings = [load_recording(path) for path in args.recording]
     calibrations = pair_profiles(recordings, list(args.profile or []))
-    names, notes = column_names(recordings)
-    series = []
-    for recording, calibration in zip(recordings, calibrations, strict=True):
-        estimate = estimate_posture(recording, calibration, args)
-        series.append((estimate.time, estimate.quat))
-    time, quats = common_time_base(series, names)
-    rate = _data_rate(recordings[0], time)
-    write_sto(args.output, time, dict(zip(names, quats, strict=True)), rate)
+    sensor_columns(recordings)  # two units on one column: refused before computing
+    estimates = [estimate_posture(recording, calibration, args)
+                 for recording, calibration in zip(recordings, calibrations, strict=True)]
+    time, names, notes = write_take(args.output, recordings, estimates)
+    estimate = estimates[-1]
     for note in notes:
         print(f"note: {note}")
     print(f"wrote {len(time)} rows x {len(names)} sensors ({', '.join(names)}) to "
@@ -104,47 +101,42 @@ def run_posture_opensense(args) -> int:
     return 0
 
 
-def column_names(recordings) -> tuple[list[str], list[str]]:
-    """``<segment>_imu`` per recording (unit id or file stem without a segment), and notes."""
-    names, notes = [], []
-    for recording in recordings:
-        segment = recording.meta.get("segment")
-        if not segment:
-            fallback = recording.meta.get("unit_id") or recording.name.split(".")[0]
-            segment = re.sub(r"[^A-Za-z0-9_.-]", "_", fallback)
-            notes.append(f"{recording.name} has no '# segment:' line: its column is "
-                         f"{segment}_imu; rename it after the model body (or import with "
-                         "--segment) for the IMU placer to find it")
-        names.append(f"{segment}_imu")
-    repeated = sorted({n for n in names if names.count(n) > 1})
-    if repeated:
-        raise InputError(f"two recordings would both be column {', '.join(repeated)}: each "
-                         "unit needs its own segment (# segment: line, or import --segment)")
-    return names, notes
-
-
 def pair_profiles(recordings, profile_paths: list[Path]) -> list:
-    """One calibration (or None: raw magnetometer) per recording."""
+    """One calibration (or None: raw magnetometer) per recording.
+
+    By unit id when every recording and every profile names one (the recordings' ids
+    distinct): a set.json may hold more units than the trial used; profiles given one by one
+    must each match a recording. Otherwise in the order given, one profile per recording.
+    """
     if not profile_paths:
         return [None] * len(recordings)
     profiles = _profiles(profile_paths)
+    from_set = len(profile_paths) == 1 and is_profile_set(profile_paths[0])
+    units = [r.meta.get("unit_id") for r in recordings]
+    warn_repeated_units(list(zip(units, (r.name for r in recordings), strict=True)))
+    if all(units) and len(set(units)) == len(units) and all(u for u, _, _ in profiles):
+        by_unit = {unit: cal for unit, cal, _ in profiles}
+        unused = [f"{path} (unit {unit})" for unit, _, path in profiles if unit not in units]
+        if unused and not from_set:
+            raise InputError(f"profile {unused[0]} matches no recording (units "
+                             f"{', '.join(units)}): calibrate that unit or drop the profile")
+        lacking = [f"{r.name} (unit {u})" for r, u in zip(recordings, units, strict=True)
+                   if u not in by_unit]
+        if lacking:
+            raise InputError(f"recording {lacking[0]} has no profile among "
+                             f"{', '.join(sorted(by_unit))}: calibrate that unit, or give "
+                             "its profile")
+        return _usable([by_unit[unit] for unit in units])
     if len(profiles) != len(recordings):
         raise InputError(f"{len(profiles)} profiles for {len(recordings)} recordings: give one "
-                         "--profile per recording (or a set.json), or none")
-    units = [r.meta.get("unit_id") for r in recordings]
-    by_unit = {unit: cal for unit, cal, _ in profiles}
-    if all(units) and len(set(units)) == len(units) and all(u for u, _, _ in profiles):
-        missing = [f"{path} (unit {unit})" for unit, _, path in profiles if unit not in units]
-        if missing:
-            raise InputError(f"profile {missing[0]} matches no recording (units "
-                             f"{', '.join(units)}): calibrate that unit or drop the profile")
-        return [by_unit[unit] for unit in units]
-    return [cal for _, cal, _ in profiles]
+                         "--profile per recording (or a set.json, paired by the recordings' "
+                         "'# unit_id:' lines), or none")
+    return _usable([cal for _, cal, _ in profiles])
 
 
 def _profiles(paths: list[Path]) -> list[tuple[str | None, object, Path]]:
     """(unit id, calibration, path) per profile; a lone set.json expands to its profiles."""
-    if len(paths) == 1 and _is_profile_set(paths[0]):
+    if len(paths) == 1 and is_profile_set(paths[0]):
         return _set_profiles(paths[0])
     out = []
     for path in paths:
@@ -154,7 +146,7 @@ def _profiles(paths: list[Path]) -> list[tuple[str | None, object, Path]]:
     return out
 
 
-def _is_profile_set(path: Path) -> bool:
+def is_profile_set(path: Path) -> bool:
     try:
         return json.loads(path.read_text(encoding="utf-8")).get("format") == "magcal-profile-set"
     except (OSError, ValueError, AttributeError, UnicodeDecodeError):
@@ -162,13 +154,14 @@ def _is_profile_set(path: Path) -> bool:
 
 
 def _set_profiles(path: Path) -> list[tuple[str | None, object, Path]]:
+    """(unit id, calibration, profile path) per unit of a set; a refused unit's calibration
+    is a :class:`RefusedUnit`, refused only if a recording needs it."""
     entries = json.loads(path.read_text(encoding="utf-8")).get("profiles") or []
     out = []
     for entry in entries:
         if not entry.get("profile"):
-            raise InputError(f"{path}: unit {entry.get('unit_id')} was refused "
-                             f"({entry.get('refused')}): recalibrate it or pass the other "
-                             "profiles one by one")
+            out.append((entry.get("unit_id"), RefusedUnit(path, entry), path))
+            continue
         profile = path.parent / entry["profile"]
         doc = read_profile(profile)
         unit = entry.get("unit_id") or (doc.get("sensor") or {}).get("unit_id")
@@ -176,10 +169,37 @@ def _set_profiles(path: Path) -> list[tuple[str | None, object, Path]]:
     return out
 
 
-def _data_rate(recording, time) -> float:
-    measured = 1.0 / float(np.median(np.diff(time))) if len(time) > 1 else 0.0
-    try:
-        nominal = float(recording.meta.get("rate_hz", "nan"))
-    except ValueError:
-        nominal = float("nan")
-    return nominal if abs(nominal - measured) <= RATE_AGREEMENT * measured else measured
+class RefusedUnit:
+    """A set's unit whose calibration was refused: an error when a recording needs it."""
+
+    def __init__(self, path: Path, entry: dict):
+        self.message = (f"{path}: unit {entry.get('unit_id')} was refused "
+                        f"({entry.get('refused')}): recalibrate it, or give the other units' "
+                        "profiles one by one")
+
+
+def _usable(calibrations: list) -> list:
+    for calibration in calibrations:
+        if isinstance(calibration, RefusedUnit):
+            raise InputError(calibration.message)
+    return calibrations
+
+
+def profile_for_recording(path: Path, recording) -> tuple[str, object]:
+    """``validate --profile``: (label, calibration) of a profile, or of the recording's unit
+    in a set.json; a set without that unit is refused naming what to give."""
+    if not is_profile_set(path):
+        calibration = load_calibration(path)
+        return f"{path.name} ({calibration.method})", calibration
+    units = _set_profiles(path)
+    unit = recording.meta.get("unit_id")
+    found = [(cal, profile) for u, cal, profile in units if unit and u == unit]
+    if not found:
+        names = ", ".join(str(u) for u, _, _ in units) or "none"
+        example = next((p for _, c, p in units if not isinstance(c, RefusedUnit)), path)
+        raise InputError(f"{path} is a profile set (units {names}) and {recording.name} names "
+                         f"{'unit ' + unit if unit else 'no unit'}: give one unit's profile, "
+                         f"e.g. --profile {example}")
+    calibration, profile = found[0]
+    _usable([calibration])
+    return f"{profile.name} ({calibration.method}, unit {unit} of {path.name})", calibration

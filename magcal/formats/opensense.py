@@ -4,7 +4,8 @@ Layout: the header lines ``DataRate=<Hz>``, ``DataType=Quaternion``, ``version=3
 ``OpenSimVersion=4.5``, ``endheader``; then a tab-separated table whose first column is
 ``time`` and each further column one sensor, named ``<segment>_imu`` (OpenSense's IMU placer
 attaches a column to the model body whose name precedes ``_imu``), each cell a quaternion
-``w,x,y,z``.
+``w,x,y,z``. A segment named in any words gets its label by the one rule of
+:mod:`magcal.segments` (``left thigh`` -> ``femur_l_imu``).
 
 Frames and convention, and why no conversion is applied here:
 
@@ -45,11 +46,58 @@ from scipy.spatial.transform import Slerp
 from ..errors import InputError
 from ..geometry import rotation_from_wxyz, wxyz
 from ..outputs import write_atomic
+from ..segments import opensense_column
 
 OPENSIM_VERSION = "4.5"
 #: Same sample times when every time stamp agrees to this (seconds).
 SAME_TIME_S = 1e-9
+#: The stated rate is written as DataRate when it agrees with the samples to this fraction.
+RATE_AGREEMENT = 0.01
 COLUMN_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+
+def sensor_columns(recordings) -> tuple[list[str], list[str]]:
+    """The column per recording, and notes: ``<label>_imu`` from its ``# segment:`` line by
+    :func:`magcal.segments.opensense_column` (any words: ``left thigh`` -> ``femur_l_imu``),
+    else from its unit id or file stem, with a note. Two columns with one name are refused."""
+    names, notes = [], []
+    for recording in recordings:
+        segment = recording.meta.get("segment")
+        if segment:
+            names.append(opensense_column(segment))
+            continue
+        names.append(opensense_column(recording.meta.get("unit_id")
+                                      or recording.name.split(".")[0]))
+        notes.append(f"{recording.name} has no '# segment:' line: its column is "
+                     f"{names[-1]}; rename it after the model body (or import with "
+                     "--segment) for the IMU placer to find it")
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise InputError(f"two recordings would both be column {', '.join(repeated)}: each "
+                         "unit needs its own segment (# segment: line, or import --segment)")
+    return names, notes
+
+
+def write_take(path: str | Path, recordings, estimates) -> tuple[np.ndarray, list[str],
+                                                                 list[str]]:
+    """One OpenSense file of several recordings' orientations (each a PostureEstimate): a
+    column each (:func:`sensor_columns`) on the common time base, ``DataRate`` the first
+    recording's stated rate where its samples agree, else the measured one. Returns the time
+    base, the column names and the notes about them."""
+    names, notes = sensor_columns(recordings)
+    time, quats = common_time_base([(e.time, e.quat) for e in estimates], names)
+    write_sto(path, time, dict(zip(names, quats, strict=True)), data_rate(recordings[0], time))
+    return time, names, notes
+
+
+def data_rate(recording, time: np.ndarray) -> float:
+    """The recording's ``# rate_hz:`` where it agrees with ``time`` to 1 %, else measured."""
+    measured = 1.0 / float(np.median(np.diff(time))) if len(time) > 1 else 0.0
+    try:
+        nominal = float(recording.meta.get("rate_hz", "nan"))
+    except ValueError:
+        nominal = float("nan")
+    return nominal if abs(nominal - measured) <= RATE_AGREEMENT * measured else measured
 
 
 def sto_text(time: np.ndarray, columns: dict[str, np.ndarray], rate_hz: float) -> str:
