@@ -41,6 +41,7 @@ from magcal.accuracy import direction_errors_deg
 from magcal.calibration import calibrate, prepare
 from magcal.calibration.gyro_bias import GyroBias
 from magcal.calibration.model import Calibration
+from magcal.calibration.quality import motion_span
 from magcal.errors import CalibrationRefused
 from magcal.geometry import angle_between_deg, fibonacci_sphere
 from magcal.recording import load_recording
@@ -128,12 +129,15 @@ def with_added_bias(recording, axis: int):
 
 
 def cuts(recording, starts: int):
-    """20-30 s cuts at ``starts`` evenly spread starts."""
+    """20-30 s cuts at ``starts`` evenly spread starts within the motion (BROAD's 30-40 s of
+    rest at either end are no calibration recording; the motion check refuses them)."""
+    first, stop = motion_span(recording)
+    begin, end = (recording.time[[first, stop - 1]] - recording.time[0])
     out = {}
     for length in CUTS_S:
-        if length >= recording.duration:
+        if length >= end - begin:
             continue
-        for start in np.linspace(0.0, recording.duration - length, starts):
+        for start in np.linspace(begin, end - length, starts):
             out[f"{length:.0f} s from {start:.0f} s"] = cut(recording, float(start), length)
     return out
 
@@ -143,7 +147,7 @@ def real(starts: int, quick: bool) -> None:
     if quick:
         sources = sources[:2]
     print(f"\n2. Real calibration recordings ({len(sources)}) and their cuts "
-          f"({', '.join(f'{c:.0f}' for c in CUTS_S)} s at {starts} starts), "
+          f"({', '.join(f'{c:.0f}' for c in CUTS_S)} s at {starts} starts within the motion), "
           f"{ADDED_DEG_S} deg/s added about x, y or z (in turn)")
     print(f"{'recording':42}{'cases':>6} {'method':9}{'refused':>8}{'diff to no added bias':>24}"
           f"{'added bias found (deg/s)':>27}")
