@@ -181,3 +181,10 @@ def test_bias_from_the_motion_with_a_lower_rate_magnetometer():
     bias = estimate_gyro_bias(recording, start)
     assert bias.source == "motion"
     np.testing.assert_allclose(np.degrees(bias.rad_s), BIAS_DEG_S, atol=0.3)
+
+
+def test_too_short_for_any_estimate_removes_nothing():
+    recording, truth = world(still_s=0.0, duration_s=1.0)
+    bias = estimate_gyro_bias(recording, truth)
+    assert bias.source == "none" and not np.any(bias.rad_s) and bias.lag_s == 0.0
+    assert np.all(np.degrees(bias.sigma_rad_s) >= 5.0)  # says it knows nothing

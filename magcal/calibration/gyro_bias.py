@@ -68,7 +68,7 @@ class GyroBias:
 
     rad_s: np.ndarray
     sigma_rad_s: np.ndarray
-    source: str  # "still", "motion", "still and motion"
+    source: str  # "still", "motion", "still and motion"; "none" (too short for either)
     still_s: float = 0.0
     lag_s: float = 0.0
     lag_sigma_s: float = 0.0
@@ -123,6 +123,8 @@ def estimate_gyro_bias(recording: Recording, start: Calibration,
     lag = (info.get("lag_s", 0.0), info.get("lag_sigma_s", 0.0))
     if abs(lag[0]) <= LAG_SIGNIFICANT * lag[1]:
         lag = (0.0, lag[1])  # not resolved: the recording's own timing is kept
+    if at_rest is None and moving is None:  # too short for either: nothing is removed
+        return GyroBias(np.zeros(3), np.full(3, PRIOR_SIGMA[0]), "none", still_s, 0.0, 0.0, info)
     if at_rest is None:
         return _bias(moving, "motion", still_s, lag, info)
     if moving is None:
