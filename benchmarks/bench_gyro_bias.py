@@ -1,6 +1,6 @@
 """The paper's methods through a MEMS gyro bias (issue 18, items 2 and 5).
 
-    python benchmarks/bench_gyro_bias.py [--quick]
+    python benchmarks/bench_gyro_bias.py [--quick] [--section N ...]
 
 Tables:
 1. simulated recordings, paper and hard scenarios, 0-2 deg/s of bias about a random axis, at
@@ -8,6 +8,9 @@ Tables:
    median direction error (deg) of methods 1 and 2 against the truth with the bias estimated
    and removed (as they run now) and without (the paper's model as printed), refusals, and the
    error of the estimated bias (deg/s, norm of estimated minus applied);
+   1b. random simulated worlds (benchmarks/_worlds.py: 6-60 s, 2-90 deg swing per axis, bias
+   0-2 deg/s per axis, soft iron 0-5 %, misalignment 0-3 deg, 50-200 Hz, two noise levels):
+   methods 1 and 2 with the bias removed and as printed, against the refined method;
 2. every real calibration recording in the shared data and its 20, 25 and 30 s cuts, with
    1.5 deg/s added to the gyro about x, y or z: refusals of methods 1 and 2, the direction
    difference to the same method on the recording without the added bias, and how well the
@@ -33,7 +36,7 @@ from dataclasses import replace
 
 import numpy as np
 from _data import shared_data_dir  # benchmarks/_data.py: the one data locator
-from _worlds import misalignment_deg, real_sources, real_worlds
+from _worlds import misalignment_deg, real_sources, real_worlds, simulated_world
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
@@ -120,6 +123,35 @@ def simulated(seeds: int, duration: float) -> None:
                         print(f"{scenario:9}{still_s:>5.0f}s{rate:>5.0f}{bias:>6.1f} "
                               f"method {m} {cell(now, now_ref)}  {cell(printed, printed_ref)}"
                               f"{errors:>16}", flush=True)
+
+
+def random_worlds(count: int) -> None:
+    print(f"\n1b. Random simulated worlds ({count}), median direction error (deg) vs truth: "
+          "median and worst over the worlds a method calibrated, refusals")
+    print(f"{'method':24}{'calibrated':>11}{'refused':>8}{'median':>8}{'worst':>8}")
+    errors = {name: [] for name in ("method 1", "method 1 as printed", "method 2",
+                                    "method 2 as printed", "refined")}
+    refused = dict.fromkeys(errors, 0)
+    motion_refused = 0
+    for seed in range(count):
+        world = simulated_world(seed)
+        try:
+            prepared = prepare(world.recording)
+        except CalibrationRefused:
+            motion_refused += 1
+            continue
+        for name in errors:
+            method = name.split()[-1] if "printed" not in name else name.split()[1]
+            variant = without_removal(prepared) if "printed" in name else prepared
+            result, _ = run(world.recording, method, variant)
+            if result is None:
+                refused[name] += 1
+            else:
+                errors[name].append(median_deg(result, world.truth))
+    for name, values in errors.items():
+        print(f"{name:24}{len(values):>11}{refused[name]:>8}{np.median(values):>8.2f}"
+              f"{np.max(values):>8.2f}")
+    print(f"({motion_refused} worlds refused up front by the motion check)")
 
 
 def with_added_bias(recording, axis: int):
@@ -267,13 +299,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
                         help="1 seed of 20 s, 2 real recordings, 6 distorted copies")
+    parser.add_argument("--section", nargs="*", choices=("1", "1b", "2", "3", "4"),
+                        help="run only these tables")
     args = parser.parse_args()
+    wanted = set(args.section or ("1", "1b", "2", "3", "4"))
     started = time.perf_counter()
-    simulated(1 if args.quick else 3, 20.0 if args.quick else 40.0)
+    if "1" in wanted:
+        simulated(1 if args.quick else 3, 20.0 if args.quick else 40.0)
+    if "1b" in wanted:
+        random_worlds(8 if args.quick else 40)
     if shared_data_dir().is_dir():
-        real(1 if args.quick else 2, args.quick)
-        distorted(1 if args.quick else 2, args.quick)
-        rest_at_the_ends()
+        if "2" in wanted:
+            real(1 if args.quick else 2, args.quick)
+        if "3" in wanted:
+            distorted(1 if args.quick else 2, args.quick)
+        if "4" in wanted:
+            rest_at_the_ends()
     else:
         print(f"\nreal recordings not found at {shared_data_dir()} (set MAGCAL_SHARED_DATA)",
               file=sys.stderr)
