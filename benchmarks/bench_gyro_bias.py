@@ -180,42 +180,46 @@ def real(starts: int, quick: bool) -> None:
         sources = sources[:2]
     print(f"\n2. Real calibration recordings ({len(sources)}) and their cuts "
           f"({', '.join(f'{c:.0f}' for c in CUTS_S)} s at {starts} starts within the motion), "
-          f"{ADDED_DEG_S} deg/s added about x, y or z (in turn)")
-    print(f"{'recording':42}{'cases':>6} {'method':9}{'refused':>8}{'diff to no added bias':>24}"
-          f"{'added bias found (deg/s)':>27}")
-    totals = {m: [0, 0] for m in PAPER}
+          f"{ADDED_DEG_S} deg/s added about x, y or z (in turn): refusals and median direction "
+          "difference (deg) to the same method without the added bias, median [worst]; "
+          "bias removed (as they run) and as printed")
+    print(f"{'recording':36}{'cases':>6} {'method':9}{'refused':>8}{'difference':>17}"
+          f"{'printed: refused':>17}{'difference':>17}{'added bias found':>18}")
+    totals = {(m, printed): 0 for m in PAPER for printed in (False, True)}
+    cases = 0
     for path in sources:
         recording = load_recording(path)
         variants = {"as recorded": recording, **cuts(recording, starts)}
-        diffs = {m: [] for m in PAPER}
-        refused = {m: 0 for m in PAPER}
-        found, cases = [], 0
-        for index, (name, variant) in enumerate(variants.items()):
+        cases += len(variants)
+        outcome = {key: ([], 0) for key in totals}
+        found = []
+        for index, variant in enumerate(variants.values()):
             axis = index % 3
-            base_prep = prepare(variant)
-            biased = with_added_bias(variant, axis)
+            base_prep, biased = prepare(variant), with_added_bias(variant, axis)
             prepared = prepare(biased)
             found.append(np.degrees(prepared.gyro_bias.rad_s - base_prep.gyro_bias.rad_s)[axis])
-            cases += 1
-            for m in PAPER:
-                base, _ = run(variant, m, base_prep)
-                result, why = run(biased, m, prepared)
-                refused[m] += result is None
-                if why:
-                    print(f"   refused: {path.name} {name} +x/y/z {axis} method {m}: {why}")
+            for (m, printed), (diffs, refused) in outcome.items():
+                before, after = ((without_removal(base_prep), without_removal(prepared))
+                                 if printed else (base_prep, prepared))
+                base, _ = run(variant, m, before)
+                result, _ = run(biased, m, after)
                 if result and base:
-                    diffs[m].append(float(np.median(angle_between_deg(
+                    diffs.append(float(np.median(angle_between_deg(
                         result.apply(variant.mag), base.apply(variant.mag)))))
+                outcome[m, printed] = (diffs, refused + (result is None))
         for m in PAPER:
-            totals[m][0] += cases
-            totals[m][1] += refused[m]
-            spread = (f"{np.median(diffs[m]):.3f} [{np.max(diffs[m]):.3f}]" if diffs[m]
-                      else "-")
-            print(f"{path.name.removesuffix('.csv.gz'):42}{cases:>6} method {m} {refused[m]:>8}"
-                  f"{spread:>24}{np.min(found):>13.3f} - {np.max(found):.3f}", flush=True)
+            cells = []
+            for printed in (False, True):
+                diffs, refused = outcome[m, printed]
+                totals[m, printed] += refused
+                shown = f"{np.median(diffs):.3f} [{np.max(diffs):.3f}]" if diffs else "-"
+                cells.append(f"{refused:>8}{shown:>17}" if not printed else
+                             f"{refused:>17}{shown:>17}")
+            print(f"{path.name.removesuffix('.csv.gz'):36}{len(variants):>6} method {m} "
+                  f"{cells[0]}{cells[1]}{np.min(found):>11.3f} - {np.max(found):.3f}", flush=True)
     for m in PAPER:
-        print(f"method {m}: {totals[m][1]} refusals in {totals[m][0]} real recordings and cuts "
-              f"with {ADDED_DEG_S} deg/s added")
+        print(f"method {m}: {totals[m, False]} refusals in {cases} real recordings and cuts with "
+              f"{ADDED_DEG_S} deg/s added (as printed: {totals[m, True]})")
 
 
 def model_floor_deg(truth: Calibration) -> float:
