@@ -18,8 +18,8 @@ Tables:
 3. distorted real copies (benchmarks/_worlds.py: a real recording calibrated by the refined
    method, then a known soft iron, offset and misalignment applied to its field in counts):
    method 2 against its model's floor (the best diagonal-gain, offset and rotation model of
-   the true distortion, fitted over the sphere) and against the ellipsoid fit, whose own floor
-   is the misalignment it cannot see;
+   the true distortion, fitted over the sphere) and against the ellipsoid fit, whose exact fit
+   is off by the misalignment it cannot see;
 4. rest at the ends, with the bias removed: methods 1 and 2 on BROAD trial 02 distorted (vs its
    truth) as recorded, its first 90 s, and those with 10 s more rest, with the rest longer
    than 3 s at either end left out of their filters (as they run) and kept.
@@ -247,26 +247,30 @@ def distorted(copies: int, quick: bool) -> None:
     print(f"\n3. Distorted real copies ({len(worlds)}: {copies} of each real recording and of a "
           "24 s cut), median direction error (deg) vs the applied truth")
     print(f"{'world':46}{'floor':>7}{'method 2':>10}{'- floor':>9}{'ellipsoid':>11}"
-          f"{'its floor':>11}{'m2 +1.5 deg/s':>15}")
-    rows = []  # (method 2 - its floor, method 2 - ellipsoid, ellipsoid floor - m2 floor)
+          f"{'exact fit':>11}{'m2 +1.5 deg/s':>15}{'m2 as printed':>15}")
+    rows = []  # (method 2 - its floor, method 2 - ellipsoid, exact ellipsoid - m2 floor)
     for world in worlds:
         floor, ellipsoid_floor = model_floor_deg(world.truth), misalignment_deg(world.truth)
         method2, _ = run(world.recording, "2")
         ellipsoid, _ = run(world.recording, "ellipsoid")
         biased, _ = run(with_added_bias(world.recording, 2), "2")
+        printed, _ = run(world.recording, "2", without_removal(prepare(world.recording)))
+        ep = median_deg(printed, world.truth) if printed else np.nan
         e2 = median_deg(method2, world.truth) if method2 else np.nan
         ee = median_deg(ellipsoid, world.truth) if ellipsoid else np.nan
         eb = median_deg(biased, world.truth) if biased else np.nan
-        rows.append((e2 - floor, e2 - ee, ellipsoid_floor - floor))
+        rows.append((e2 - floor, e2 - ee, ellipsoid_floor - floor, ep - floor))
         print(f"{world.name:46}{floor:>7.2f}{e2:>10.2f}{e2 - floor:>9.2f}{ee:>11.2f}"
-              f"{ellipsoid_floor:>11.2f}{eb:>15.2f}", flush=True)
-    excess, versus, floors = np.array(rows).T
+              f"{ellipsoid_floor:>11.2f}{eb:>15.2f}{ep:>15.2f}", flush=True)
+    excess, versus, floors, printed_excess = np.array(rows).T
     worse = versus > 0
     print(f"method 2 - floor: median {np.nanmedian(excess):.2f}, worst {np.nanmax(excess):.2f} "
           f"deg; within 0.3 deg in {np.sum(excess <= 0.3)} of {len(excess)}; worse than the "
           f"ellipsoid in {np.sum(worse)} (worst by {np.nanmax(versus):.2f} deg), "
-          f"{np.sum(worse & (floors < 0))} of them where the ellipsoid's floor is below method "
-          f"2's; refused {np.sum(np.isnan(excess))}")
+          f"{np.sum(worse & (floors < 0))} of them where the ellipsoid's exact fit is better than "
+          f"method 2's floor; refused {np.sum(np.isnan(excess))}. As printed: - floor median "
+          f"{np.nanmedian(printed_excess):.2f}, worst {np.nanmax(printed_excess):.2f}, within 0.3 "
+          f"deg in {np.sum(printed_excess <= 0.3)}, refused {np.sum(np.isnan(printed_excess))}")
 
 
 def broad_truth() -> Calibration:
