@@ -197,9 +197,22 @@ class Session:
     def table1(self) -> list[Table1Row]:
         return table1_rows(self.calibrations)
 
+    @property
+    def motion_checks(self) -> list[dict]:
+        """The recording's motion checks (CONTRACTS.md 3): computed once, the same in every
+        method's checks; empty before a run or when the motion was refused outright."""
+        prepared = self._prepared
+        return [c.to_dict() for c in prepared.motion_checks] if isinstance(
+            prepared, Preparation) else []
+
     def recommendation(self) -> Recommendation:
-        """Which calibration to use: the best verdict; then the lowest heading RMSE on a
-        validation trial when there is one; then the richer model."""
+        """Which calibration to use: none when the recording's motion fails (its checks are
+        shared, so no method can be preferred for them); else the best verdict; then the
+        lowest heading RMSE on a validation trial when there is one; then the richer model."""
+        failed_motion = [c for c in self.motion_checks if c["verdict"] == "fail"]
+        if failed_motion:
+            return Recommendation(None, "the recording's motion cannot give a calibration "
+                                  "that keeps its promise: " + failed_motion[0]["message"])
         usable = {m: r for m, r in self.results.items()
                   if r.calibration and r.verdict != "fail"}
         if not usable:

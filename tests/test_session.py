@@ -110,7 +110,8 @@ def test_poor_motion_fails_the_verdict_and_is_refused_unless_accepted(poor_csv, 
     doc = json.loads(out.read_text())
     assert doc["quality"]["verdict"] == "fail"
     failed = [c for c in doc["quality"]["checks"] if c["verdict"] == "fail"]
-    assert failed and all(set(c) == {"name", "verdict", "value", "limit", "message"}
+    assert failed and all(set(c) == {"name", "verdict", "value", "limit", "message", "unit",
+                                     "fail_limit"}
                           for c in doc["quality"]["checks"])
 
 

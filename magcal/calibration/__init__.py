@@ -14,14 +14,15 @@ import numpy as np
 from ..errors import InputError
 from ..recording import Recording
 from ..sensors import SensorDescription, load_sensor
+from .consistency import gyro_consistency
 from .ellipsoid import ellipsoid_calibration
 from .excitation import check_conditioning, check_excitation
 from .kondo import KondoSettings, run_kondo
 from .methods import METHOD_IDS, METHOD_TABLE, MethodInfo, method_info
 from .model import Calibration
-from .quality import field_numbers, motion_numbers, motion_span
+from .quality import coverage_numbers, field_numbers, motion_numbers, motion_span
 from .refined import RefinedSettings, run_refined
-from .verdict import Check, overall, quality_checks
+from .verdict import Check, consistency_checks, motion_checks, overall, quality_checks
 
 MIN_SAMPLES = 200
 #: Initial 1-sigma of sensitivity and offset, relative to the sensitivity: the ellipsoid
@@ -32,21 +33,36 @@ METHODS = METHOD_IDS  # command-line ids, in the table's order
 
 @dataclass(frozen=True)
 class Preparation:
-    """What every method shares for one recording: motion numbers, excitation, the
-    ellipsoid fit (the start of the iterative methods)."""
+    """What every method shares for one recording: motion numbers and the motion checks
+    (the recording's, shown identically for every method), excitation, the ellipsoid fit (the
+    start of the iterative methods) and the gyro's view of it."""
 
     motion: dict
     excitation: dict
     ellipsoid: Calibration
     span: tuple[int, int]  # samples the paper's filters use (long rest at the ends left out)
+    ellipsoid_consistency: dict | None = None
+    motion_checks: tuple[Check, ...] = ()
+
+
+#: The gyro corrects the shared field for coverage only where it determines the correction.
+REFERENCE_SIGMA_DEG = 1.0
 
 
 def prepare(recording: Recording) -> Preparation:
-    """Check the motion (CalibrationRefused when degenerate) and fit the ellipsoid once."""
+    """Check the motion (CalibrationRefused when degenerate), fit the ellipsoid once and
+    grade the recording's motion."""
     recording.require_samples(MIN_SAMPLES, "calibration")
     excitation = check_excitation(recording)
-    return Preparation(motion_numbers(recording), excitation,
-                       ellipsoid_calibration(recording.mag), motion_span(recording))
+    ellipsoid = ellipsoid_calibration(recording.mag)
+    consistency = gyro_consistency(recording, ellipsoid)
+    field = ellipsoid.apply(recording.mag)
+    if consistency is not None and consistency.error_sigma_deg <= REFERENCE_SIGMA_DEG:
+        field = consistency.corrected(field)
+    motion = {**motion_numbers(recording), **coverage_numbers(recording, field)}
+    return Preparation(motion, excitation, ellipsoid, motion_span(recording),
+                       consistency.to_dict() if consistency else None,
+                       tuple(motion_checks(motion)))
 
 
 def calibrate(recording: Recording, method: str = "2", init: str = "auto",
@@ -68,9 +84,12 @@ def calibrate(recording: Recording, method: str = "2", init: str = "auto",
     else:
         result = _paper_method(recording, int(info.id), init, sensor, settings, prepared)
     check_conditioning(result)
+    consistency = (prepared.ellipsoid_consistency if info.id == "ellipsoid" else
+                   _consistency_numbers(recording, result))
     result.quality = {**prepared.motion, **field_numbers(recording, result),
                       "excitation": prepared.excitation,
-                      "rejected_samples": _rejected_samples(result)}
+                      "rejected_samples": _rejected_samples(result),
+                      "gyro_consistency": consistency}
     if info.id in ("1", "2") and prepared.span != (0, len(recording)):
         result.quality["filtered_span_s"] = [float(recording.time[prepared.span[0]]),
                                              float(recording.time[prepared.span[1] - 1])]
@@ -83,10 +102,15 @@ def calibrate(recording: Recording, method: str = "2", init: str = "auto",
 
 
 def judge(result: Calibration) -> list[Check]:
-    """Grade a calibration by the one set of rules; stores ``verdict`` and ``checks`` in its
+    """Grade a calibration by the one set of rules (its quality numbers: the recording's
+    motion checks, its own, the gyro's view of it); stores ``verdict`` and ``checks`` in its
     quality numbers (CONTRACTS.md 3) and returns the checks."""
     scale = float(np.mean(np.abs(np.diag(result.soft_iron))))
-    checks = quality_checks(result.quality, result.uncertainty, scale)
+    info = method_info(result.method)
+    checks = (motion_checks(result.quality)
+              + quality_checks(result.quality, result.uncertainty, scale)
+              + consistency_checks(result.quality.get("gyro_consistency"), info.label,
+                                   info.estimates_alignment))
     result.quality["verdict"] = overall(checks)
     result.quality["checks"] = [c.to_dict() for c in checks]
     return checks
@@ -105,6 +129,11 @@ def _paper_method(recording, method, init, sensor, settings, prepared) -> Calibr
                      init_sigma_rel=INIT_SIGMA_REL[init], far_start=init == "nominal",
                      settings=settings if isinstance(settings, KondoSettings)
                      else KondoSettings())
+
+
+def _consistency_numbers(recording: Recording, result: Calibration) -> dict | None:
+    consistency = gyro_consistency(recording, result)
+    return consistency.to_dict() if consistency else None
 
 
 def _rejected_samples(result: Calibration) -> int:

@@ -2,10 +2,16 @@
 
 - ``field_norm_spread``: MotionCal's "variance", ``std|m| / mean|m|`` of the calibrated field.
 - ``residual_rms``: ArduPilot's "fitness", RMS of ``|m| - 1`` (fraction of the field).
-- ``gaps``: MotionCal-style coverage: the share of 100 nearly equal-area sphere regions (the
-  Voronoi cells of a 100-point golden-spiral lattice) that no calibrated field direction hits.
+- ``gaps_percent``: MotionCal-style coverage, a property of the recording (one number for
+  every method): the share of 100 nearly equal-area sphere regions (the Voronoi cells of a
+  100-point golden-spiral lattice) that no field direction hits while the segment moves. The
+  field is the shared ellipsoid fit's, corrected by the gyro where the gyro determines it
+  (:func:`coverage_numbers`): a method's own wrong soft iron spreads its field over more of
+  the sphere, and a still unit's noise ball covers it all.
 - ``rotation_deg``: rotation seen about each body axis, ``integral |w_i| dt``.
-- ``excitation``: the rotation-axis spread (see :func:`rotation_axis_spread`).
+- ``moving_s``: time in motion (gyro rate above ``MOVING_RAD_S``, smoothed over
+  ``SMOOTHING_S``).
+- ``rotation_axis_spread``: see :func:`rotation_axis_spread`.
 """
 
 from __future__ import annotations
@@ -54,16 +60,21 @@ MOVING_RAD_S = 0.2
 SMOOTHING_S = 0.5
 
 
+def moving_mask(recording: Recording) -> np.ndarray:
+    """Rows where the segment moves: gyro rate averaged over ``SMOOTHING_S`` above
+    ``MOVING_RAD_S``."""
+    window = max(1, int(round(SMOOTHING_S * recording.rate_hz)))
+    rate = np.linalg.norm(recording.gyr, axis=1)
+    return np.convolve(rate, np.ones(window) / window, mode="same") > MOVING_RAD_S
+
+
 def motion_span(recording: Recording) -> tuple[int, int]:
     """Sample range of the recording without long rest at its ends (each end keeps
     ``REST_KEPT_S``). The paper's filters model no gyro bias: during a long rest the bias
     turns their predicted field while the readings stay put, which can derail the estimate
     (seen on BROAD's 40-50 s of rest before the motion), and the rest adds no information."""
     n = len(recording)
-    window = max(1, int(round(SMOOTHING_S * recording.rate_hz)))
-    rate = np.linalg.norm(recording.gyr, axis=1)
-    kernel = np.ones(window) / window
-    moving = np.flatnonzero(np.convolve(rate, kernel, mode="same") > MOVING_RAD_S)
+    moving = np.flatnonzero(moving_mask(recording))
     if not len(moving):
         return 0, n
     keep = int(round(REST_KEPT_S * recording.rate_hz))
@@ -78,22 +89,25 @@ def motion_numbers(recording: Recording) -> dict:
     return {
         "samples": len(recording),
         "duration_s": recording.duration,
-        "rate_hz": recording.rate_hz,
+        "rate_hz": float(f"{recording.rate_hz:.6g}"),  # 100.0, not 100.00000000000213
+        "moving_s": float(np.sum(moving_mask(recording)) * recording.sample_period),
         "rotation_deg": rotation_per_axis_deg(recording).tolist(),
         "rotation_axis_spread": rotation_axis_spread(recording).tolist(),
     }
 
 
 def field_numbers(recording: Recording, calibration: Calibration) -> dict:
-    """How well a calibration explains the readings: norm residual, spread, coverage."""
+    """How well a calibration explains the readings: norm residual and spread."""
     m = calibration.apply(recording.mag)
     norm = np.linalg.norm(m, axis=1)
     return {
         "residual_rms": float(np.sqrt(np.mean((norm - 1.0) ** 2))),
         "field_norm_spread": float(np.std(norm) / np.mean(norm)),
-        "gaps_percent": gaps_percent(m),
     }
 
 
-def quality_numbers(recording: Recording, calibration: Calibration) -> dict:
-    return {**motion_numbers(recording), **field_numbers(recording, calibration)}
+def coverage_numbers(recording: Recording, field: np.ndarray) -> dict:
+    """``gaps_percent`` of the recording's field directions (rows of ``field``, one per
+    recording row, NaN where no field sample) while the segment moves."""
+    seen = moving_mask(recording) & np.isfinite(field).all(axis=1)
+    return {"gaps_percent": gaps_percent(field[seen]) if seen.any() else 100.0}

@@ -1,12 +1,23 @@
 """One set of quality rules for every calibration: ``quality.verdict`` and ``quality.checks``
 (CONTRACTS.md 3), used alike by the command line and the app.
 
+**The promise** (CONTRACTS.md 3, third version): ``pass`` means the calibrated field's
+direction is within 1 deg of the true one (median over the sphere of directions, body frame),
+``warn`` within 3 deg, ``fail`` worse or not known. The checks keep it:
+
+- **motion checks** (:func:`motion_checks`), a property of the recording computed once and
+  shared by every method and the recommendation: field directions covered, rotation per body
+  axis, time in motion (not rest);
+- **gyro consistency** (:mod:`.consistency`), for any calibration: the calibrated field
+  carried forward by the gyro against the measured one gives an estimate of the direction
+  error the promise is about; it is graded on the estimate plus two sigma (1 and 3 deg);
+- **model adequacy**: a method whose model has no alignment (method 1, the ellipsoid) against
+  the misalignment the recording shows;
+- the field-norm residual, the method's own 1-sigma and the samples left out.
+
 Each check grades one number against two limits: at or better than ``good`` passes, worse
-than ``poor`` fails, in between warns. The overall verdict is the worst check. The limits
-follow the tools labs know (MotionCal's gaps and variance, ArduPilot's fitness, PX4's
-rotation minimum) and the uncertainty the filter reports (METHOD.md, "physical floor"). The
-residual limits leave room for what real units show after a good calibration: the project's
-nine real recordings keep 1.4-3.6 % of the field with every method (room and body).
+than ``poor`` fails, in between warns. The overall verdict is the worst check. Why each limit
+is where it is: the README's verdict section (measured by ``benchmarks/bench_verdict.py``).
 """
 
 from __future__ import annotations
@@ -18,17 +29,21 @@ import numpy as np
 from .excitation import FIX_MOTION
 
 VERDICTS = ("pass", "warn", "fail")
-#: Share of the 100 sphere regions the calibrated field should visit. A body-worn unit
-#: cannot point everywhere (the paper's motion leaves ~60 % of the regions empty).
+#: The promise, in degrees of median direction error.
+PASS_DEG, WARN_DEG = 1.0, 3.0
+#: Share of the 100 sphere regions the field visited while the segment moved. A body-worn
+#: unit cannot point everywhere (the paper's motion leaves ~60 % of the regions empty).
 COVERAGE_GOOD, COVERAGE_POOR = 25.0, 12.5
 ROTATION_GOOD_DEG, ROTATION_POOR_DEG = 360.0, 90.0  # about the least-rotated body axis
-#: A short motion alone never fails: what it leaves undetermined shows in the uncertainty,
-#: coverage and rotation checks.
-DURATION_GOOD_S, DURATION_POOR_S = 20.0, 0.0
-RESIDUAL_GOOD, RESIDUAL_POOR = 2.0, 5.0              # % of the field
+MOVING_GOOD_S, MOVING_POOR_S = 20.0, 5.0             # time in motion (the rest excluded)
+RESIDUAL_GOOD, RESIDUAL_POOR = 0.02, 0.05            # fraction of the field
 SIGMA_GOOD, SIGMA_POOR = 0.2, 1.0                     # worst 1-sigma, % of the field
 ALIGNMENT_SIGMA_GOOD_DEG, ALIGNMENT_SIGMA_POOR_DEG = 0.2, 1.0
 LEFT_OUT_GOOD, LEFT_OUT_POOR = 5.0, 25.0              # % of the samples
+#: A rotation by t turns the median direction of the sphere by 0.87 t (sin 60 deg): the
+#: misalignment that keeps the promise's 1 and 3 deg.
+MISALIGNMENT_GOOD_DEG, MISALIGNMENT_POOR_DEG = PASS_DEG / np.sin(np.pi / 3), WARN_DEG / np.sin(
+    np.pi / 3)
 
 
 @dataclass(frozen=True)
@@ -38,12 +53,14 @@ class Check:
     value: float | None
     limit: float | None  # the limit the value is judged against (the one it missed, if any)
     message: str
+    unit: str = ""
+    fail_limit: float | None = None  # worse than this fails
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-def _grade(name, value, good, poor, higher_is_better, shown, advice) -> Check:
+def _grade(name, value, good, poor, higher_is_better, shown, advice, unit) -> Check:
     better = (lambda a, b: a >= b) if higher_is_better else (lambda a, b: a <= b)
     if better(value, good):
         verdict, limit = "pass", good
@@ -51,21 +68,53 @@ def _grade(name, value, good, poor, higher_is_better, shown, advice) -> Check:
         verdict, limit = "warn", good
     else:
         verdict, limit = "fail", poor
-    message = f"{name} {shown}" + ("" if verdict == "pass" else f": {advice}")
-    return Check(name, verdict, float(value), float(limit), message)
+    message = f"{name}: {shown}" + ("" if verdict == "pass" else f"; {advice}")
+    return Check(name, verdict, float(value), float(limit), message, unit, float(poor))
+
+
+def motion_checks(motion: dict) -> list[Check]:
+    """The recording's checks (shared by every method): coverage, rotation, time in motion."""
+    return [_coverage(motion), _rotation(motion), _moving(motion)]
 
 
 def quality_checks(quality: dict, uncertainty: dict | None = None,
                    soft_iron_scale: float | None = None) -> list[Check]:
-    """Every check that applies to these quality numbers (and 1-sigma, where given)."""
-    checks = [_coverage(quality), _rotation(quality), _duration(quality), _residual(quality)]
+    """The checks of one calibration's own numbers: residual, 1-sigma, samples left out."""
+    checks = [_residual(quality)]
     if uncertainty and soft_iron_scale:
         checks += _uncertainty(uncertainty, soft_iron_scale)
     if "left_out_samples" in quality:
         share = 100.0 * quality["left_out_samples"] / quality["samples"]
         checks.append(_grade("samples left out", share, LEFT_OUT_GOOD, LEFT_OUT_POOR, False,
-                             f"{share:.1f} % of the samples left out as disturbed",
-                             "move away from metal, magnets and electronics and record again"))
+                             f"{share:.1f} % of the samples, their field disturbed",
+                             "move away from metal, magnets and electronics and record again",
+                             "%"))
+    return checks
+
+
+def consistency_checks(consistency: dict | None, label: str,
+                       estimates_alignment: bool) -> list[Check]:
+    """The gyro's view of a calibration (``quality.gyro_consistency``, :mod:`.consistency`),
+    and what its model lacks."""
+    name = "direction error by the gyro"
+    if not consistency:
+        return [Check(name, "fail", None, WARN_DEG, f"{name}: not known (too few samples to "
+                      f"compare the field with the gyro); {FIX_MOTION}", "deg", WARN_DEG)]
+    c = consistency
+    undetermined = c["error_sigma_deg"] > c["error_deg"] / 2
+    checks = [_grade(name, c["error_bound_deg"], PASS_DEG, WARN_DEG, False,
+                     f"{c['error_deg']:.2f} +- {c['error_sigma_deg']:.2f} deg (median over the "
+                     f"sphere; graded on {c['error_bound_deg']:.2f} deg, 2 sigma)",
+                     "the calibrated field does not turn as the gyro says: " + (
+                         "record a longer motion, " + FIX_MOTION if undetermined
+                         else "use a method whose model fits it (refined)"), "deg")]
+    if not estimates_alignment:
+        checks.append(_grade(
+            "model adequacy", c["misalignment_deg"], MISALIGNMENT_GOOD_DEG,
+            MISALIGNMENT_POOR_DEG, False, f"the magnetometer is turned "
+            f"{c['misalignment_deg']:.2f} +- {c['misalignment_sigma_deg']:.2f} deg against the "
+            f"gyro", f"{label}'s model has no alignment and cannot represent that: use method 2 "
+            "or refined", "deg"))
     return checks
 
 
@@ -76,8 +125,8 @@ def overall(checks: list[Check]) -> str:
 def _coverage(q: dict) -> Check:
     covered = 100.0 - q["gaps_percent"]
     return _grade("field directions covered", covered, COVERAGE_GOOD, COVERAGE_POOR, True,
-                  f"{covered:.0f} % of the sphere (target {COVERAGE_GOOD:.0f} %)",
-                  "point the sensor in more directions: " + FIX_MOTION)
+                  f"{covered:.0f} % of the sphere while moving (target {COVERAGE_GOOD:.0f} %)",
+                  "point the sensor in more directions: " + FIX_MOTION, "%")
 
 
 def _rotation(q: dict) -> Check:
@@ -86,20 +135,22 @@ def _rotation(q: dict) -> Check:
     return _grade("rotation per body axis", rotation[weakest], ROTATION_GOOD_DEG,
                   ROTATION_POOR_DEG, True,
                   " / ".join(f"{r:.0f}" for r in rotation) + " deg about x / y / z",
-                  f"little rotation about body {'xyz'[weakest]}: add that motion")
+                  f"little rotation about body {'xyz'[weakest]}: add that motion", "deg")
 
 
-def _duration(q: dict) -> Check:
-    return _grade("duration", q["duration_s"], DURATION_GOOD_S, DURATION_POOR_S, True,
-                  f"{q['duration_s']:.0f} s", f"short: move for {DURATION_GOOD_S:.0f} s or more")
+def _moving(q: dict) -> Check:
+    moving, total = q["moving_s"], q["duration_s"]
+    return _grade("time in motion", moving, MOVING_GOOD_S, MOVING_POOR_S, True,
+                  f"{moving:.0f} s of {total:.0f} s (the rest is still)",
+                  f"move for {MOVING_GOOD_S:.0f} s or more: " + FIX_MOTION, "s")
 
 
 def _residual(q: dict) -> Check:
-    residual = 100.0 * q["residual_rms"]
+    residual = q["residual_rms"]
     return _grade("residual RMS", residual, RESIDUAL_GOOD, RESIDUAL_POOR, False,
-                  f"{residual:.2f} % of the field",
+                  f"{100 * residual:.2f} % of the field",
                   "the field magnitude is not constant: calibrate away from metal and "
-                  "electronics")
+                  "electronics", "fraction of the field")
 
 
 def _uncertainty(sigma: dict, scale: float) -> list[Check]:
@@ -110,10 +161,10 @@ def _uncertainty(sigma: dict, scale: float) -> list[Check]:
         worst = max(relative)
         checks.append(_grade("parameter uncertainty", worst, SIGMA_GOOD, SIGMA_POOR, False,
                              f"worst 1-sigma {worst:.2f} % of the field",
-                             "record a longer motion: " + FIX_MOTION))
+                             "record a longer motion: " + FIX_MOTION, "%"))
     if "alignment_rotvec_deg" in sigma:
         worst = float(np.max(sigma["alignment_rotvec_deg"]))
         checks.append(_grade("alignment uncertainty", worst, ALIGNMENT_SIGMA_GOOD_DEG,
                              ALIGNMENT_SIGMA_POOR_DEG, False, f"1-sigma {worst:.2f} deg",
-                             "record a longer motion: " + FIX_MOTION))
+                             "record a longer motion: " + FIX_MOTION, "deg"))
     return checks

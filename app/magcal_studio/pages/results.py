@@ -211,7 +211,7 @@ class ResultsPage(Page):
             top.setForeground(1, state_colour("fail" if outcome.verdict == "refused"
                                               else outcome.verdict))
             for check in outcome.checks:
-                measured = check["message"].removeprefix(check["name"]).strip()
+                measured = check["message"].removeprefix(check["name"]).lstrip(": ")
                 item = QTreeWidgetItem([check["name"], check["verdict"], measured])
                 item.setForeground(1, state_colour(check["verdict"]))
                 top.addChild(item)
