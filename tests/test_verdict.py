@@ -92,10 +92,11 @@ def test_gyro_consistency_measures_the_direction_error_of_any_calibration(paper_
 
 @pytest.fixture(scope="module")
 def narrow_recording():
-    """12 s of mostly yaw with small tilts: few field directions. The ellipsoid's wrong
-    soft iron spreads its own field over more of the sphere than the recording visited."""
-    config = SimulationConfig(duration_s=12.0, still_s=1.0, mag_noise_rel=0.01,
-                              motion_amplitude_scale=(0.12, 0.12, 0.5))
+    """12 s of small swings, mostly roll, with a noisy magnetometer: few field directions.
+    The ellipsoid's wrong soft iron spreads its own field over far more of the sphere than
+    the recording visited."""
+    config = SimulationConfig(duration_s=12.0, still_s=1.0, mag_noise_rel=0.03,
+                              motion_amplitude_scale=(0.3, 0.1, 0.1))
     recording, _ = simulate(config, seed=7)
     return recording
 
@@ -106,10 +107,11 @@ def test_coverage_is_the_recordings_and_fails_every_method(narrow_recording):
     session = Session(narrow_recording).run()
     coverage = [check(c, "field directions covered") for c in session.calibrations.values()]
     assert len(coverage) >= 3 and all(c == coverage[0] for c in coverage)  # one for all
-    assert own >= COVERAGE_GOOD > coverage[0]["value"]  # the old per-method check passed it
-    if coverage[0]["value"] < COVERAGE_POOR:
-        assert all(r.verdict in ("fail", "refused") for r in session.results.values())
-        assert session.recommendation().method is None
+    assert own >= COVERAGE_GOOD  # the old check, on the ellipsoid's own field, passed it
+    assert coverage[0]["value"] < COVERAGE_POOR and coverage[0]["verdict"] == "fail"
+    assert all(r.verdict in ("fail", "refused") for r in session.results.values())
+    advice = session.recommendation()
+    assert advice.method is None and "field directions covered" in advice.reason
 
 
 def test_the_recommendation_does_not_flip_on_coverage(paper_sim):

@@ -17,6 +17,7 @@ from ..sensors import SensorDescription, load_sensor
 from .consistency import gyro_consistency
 from .ellipsoid import ellipsoid_calibration
 from .excitation import check_conditioning, check_excitation
+from .gyro_bias import GyroBias, estimate_gyro_bias, still_samples
 from .kondo import KondoSettings, run_kondo
 from .methods import METHOD_IDS, METHOD_TABLE, MethodInfo, method_info
 from .model import Calibration
@@ -35,32 +36,30 @@ METHODS = METHOD_IDS  # command-line ids, in the table's order
 class Preparation:
     """What every method shares for one recording: motion numbers and the motion checks
     (the recording's, shown identically for every method), excitation, the ellipsoid fit (the
-    start of the iterative methods) and the gyro's view of it."""
+    start of the iterative methods) and the gyro's view of it, the gyro bias the paper's
+    methods have subtracted (:mod:`.gyro_bias`; their model has none)."""
 
     motion: dict
     excitation: dict
     ellipsoid: Calibration
     span: tuple[int, int]  # samples the paper's filters use (long rest at the ends left out)
+    gyro_bias: GyroBias
     ellipsoid_consistency: dict | None = None
     motion_checks: tuple[Check, ...] = ()
 
 
-#: The gyro corrects the shared field for coverage only where it determines the correction.
-REFERENCE_SIGMA_DEG = 1.0
-
-
 def prepare(recording: Recording) -> Preparation:
-    """Check the motion (CalibrationRefused when degenerate), fit the ellipsoid once and
-    grade the recording's motion."""
+    """Check the motion (CalibrationRefused when it cannot calibrate: rest, one axis, one
+    plane), fit the ellipsoid, estimate the gyro bias and grade the recording's motion, once."""
     recording.require_samples(MIN_SAMPLES, "calibration")
-    excitation = check_excitation(recording)
+    still = still_samples(recording)
+    excitation = check_excitation(recording, still)
     ellipsoid = ellipsoid_calibration(recording.mag)
+    bias = estimate_gyro_bias(recording, ellipsoid, still)
     consistency = gyro_consistency(recording, ellipsoid)
-    field = ellipsoid.apply(recording.mag)
-    if consistency is not None and consistency.error_sigma_deg <= REFERENCE_SIGMA_DEG:
-        field = consistency.corrected(field)
-    motion = {**motion_numbers(recording), **coverage_numbers(recording, field)}
-    return Preparation(motion, excitation, ellipsoid, motion_span(recording),
+    motion = {**motion_numbers(recording),
+              **coverage_numbers(recording, ellipsoid.apply(recording.mag), bias.rad_s)}
+    return Preparation(motion, excitation, ellipsoid, motion_span(recording), bias,
                        consistency.to_dict() if consistency else None,
                        tuple(motion_checks(motion)))
 
@@ -123,12 +122,22 @@ def _paper_method(recording, method, init, sensor, settings, prepared) -> Calibr
     else:
         desc = sensor if isinstance(sensor, SensorDescription) else load_sensor(sensor)
         sensitivity0, offset0 = desc.nominal_sensitivity, desc.nominal_offset
+    bias = prepared.gyro_bias
+    recording = bias.removed_from(recording)
     if prepared.span != (0, len(recording)):
         recording = recording.slice(*prepared.span)
-    return run_kondo(recording, method, sensitivity0, offset0, init=init,
-                     init_sigma_rel=INIT_SIGMA_REL[init], far_start=init == "nominal",
-                     settings=settings if isinstance(settings, KondoSettings)
-                     else KondoSettings())
+    result = run_kondo(recording, method, sensitivity0, offset0, init=init,
+                       init_sigma_rel=INIT_SIGMA_REL[init], far_start=init == "nominal",
+                       settings=settings if isinstance(settings, KondoSettings)
+                       else KondoSettings())
+    result.gyro_bias_rad_s = bias.rad_s.copy()  # estimated beforehand, beyond the paper
+    result.time_offset_s = bias.lag_s
+    result.uncertainty.update(gyro_bias_rad_s=bias.sigma_rad_s.tolist(),
+                              gyro_bias_deg_s=np.degrees(bias.sigma_rad_s).tolist(),
+                              time_offset_s=bias.lag_sigma_s)
+    result.diagnostics["gyro_bias"] = {"source": bias.source, "still_s": bias.still_s,
+                                       **bias.diagnostics}
+    return result
 
 
 def _consistency_numbers(recording: Recording, result: Calibration) -> dict | None:

@@ -5,9 +5,9 @@
 - ``gaps_percent``: MotionCal-style coverage, a property of the recording (one number for
   every method): the share of 100 nearly equal-area sphere regions (the Voronoi cells of a
   100-point golden-spiral lattice) that no field direction hits while the segment moves. The
-  field is the shared ellipsoid fit's, corrected by the gyro where the gyro determines it
-  (:func:`coverage_numbers`): a method's own wrong soft iron spreads its field over more of
-  the sphere, and a still unit's noise ball covers it all.
+  directions are the field's first direction carried through the motion by the gyro
+  (:func:`coverage_numbers`): a method's own wrong soft iron spread its field over more of
+  the sphere than the recording visited, and a still unit's noise ball covered it all.
 - ``rotation_deg``: rotation seen about each body axis, ``integral |w_i| dt``.
 - ``moving_s``: time in motion (gyro rate above ``MOVING_RAD_S``, smoothed over
   ``SMOOTHING_S``).
@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ..geometry import fibonacci_sphere
 from ..recording import Recording
@@ -106,8 +107,27 @@ def field_numbers(recording: Recording, calibration: Calibration) -> dict:
     }
 
 
-def coverage_numbers(recording: Recording, field: np.ndarray) -> dict:
-    """``gaps_percent`` of the recording's field directions (rows of ``field``, one per
-    recording row, NaN where no field sample) while the segment moves."""
-    seen = moving_mask(recording) & np.isfinite(field).all(axis=1)
-    return {"gaps_percent": gaps_percent(field[seen]) if seen.any() else 100.0}
+def coverage_numbers(recording: Recording, field: np.ndarray, gyro_bias: np.ndarray) -> dict:
+    """``gaps_percent`` of the recording: the field direction of its first field row (from
+    ``field``, rows, NaN where no field sample) carried through the motion by the gyro
+    (``gyro_bias`` removed), counted while the segment moves. The gyro alone spreads it:
+    neither a wrong soft iron nor a still unit's noise can."""
+    seen = moving_mask(recording)
+    first = np.flatnonzero(np.isfinite(field).all(axis=1))
+    if not seen.any() or not len(first):
+        return {"gaps_percent": 100.0}
+    directions = carried_field(recording, field[first[0]], gyro_bias)
+    return {"gaps_percent": gaps_percent(directions[seen])}
+
+
+def carried_field(recording: Recording, start: np.ndarray, gyro_bias: np.ndarray) -> np.ndarray:
+    """The body-frame field at every row, ``start`` at the first, turned by the gyro
+    (``dm/dt = -(w - b) x m``, each interval's mean rate): an inclusive prefix product of
+    the intervals' rotations, in log2(n) batched steps."""
+    rates = 0.5 * (recording.gyr[1:] + recording.gyr[:-1]) - gyro_bias
+    steps = Rotation.from_rotvec(-rates * np.diff(recording.time)[:, None]).as_matrix()
+    shift = 1
+    while shift < len(steps):
+        steps[shift:] = steps[shift:] @ steps[:-shift]
+        shift *= 2
+    return np.vstack([start, steps @ start])
