@@ -133,13 +133,15 @@ def test_recommendation_never_picks_a_failed_calibration(paper_sim, poor_csv):
 
 
 def test_validation_trial_decides_the_recommendation(paper_sim):
-    session = Session(paper_sim[0]).run(["1", "2"])
+    # two methods with the same verdict (method 1 warns here: its model has no alignment)
+    session = Session(paper_sim[0]).run(["2", "refined"])
+    assert session.results["2"].verdict == session.results["refined"].verdict
     trial, _ = simulate(SimulationConfig(motion="validation", duration_s=30.0), seed=5)
     report = session.validate(trial)
     heading = {row.name: row.heading_rmse_deg for row in report.rows}
     advice = session.recommendation()
     assert "validation trial" in advice.reason
-    best = min((m for m in ("1", "2")), key=lambda m: heading[f"fusion + {method_info(m).label}"]
+    best = min(("2", "refined"), key=lambda m: heading[f"fusion + {method_info(m).label}"]
                if f"fusion + {method_info(m).label}" in heading else np.inf)
     assert advice.method == best
 

@@ -106,7 +106,7 @@ def test_coverage_is_the_recordings_and_fails_every_method(narrow_recording):
         narrow_recording.mag))
     session = Session(narrow_recording).run()
     coverage = [check(c, "field directions covered") for c in session.calibrations.values()]
-    assert len(coverage) >= 3 and all(c == coverage[0] for c in coverage)  # one for all
+    assert coverage and all(c == session.motion_checks[0] for c in coverage)  # one for all
     assert own >= COVERAGE_GOOD  # the old check, on the ellipsoid's own field, passed it
     assert coverage[0]["value"] < COVERAGE_POOR and coverage[0]["verdict"] == "fail"
     assert all(r.verdict in ("fail", "refused") for r in session.results.values())
@@ -159,6 +159,7 @@ def test_rate_is_written_rounded(paper_sim):
 
 def test_samples_left_out_message_is_a_sentence(paper_sim):
     recording = paper_sim[0].slice(0)
+    recording.mag = recording.mag.copy()  # slice(0) shares the arrays
     recording.mag[3000:3100] += 400.0  # a magnet passing: the refined method leaves it out
     left_out = check(calibrate(recording, "refined"), "samples left out")
     assert left_out["message"].count("left out") == 1 and left_out["unit"] == "%"
