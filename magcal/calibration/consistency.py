@@ -53,15 +53,9 @@ class Consistency:
     inconsistency_deg: float    # RMS window residual before the correction, as an angle
     windows: int
 
-    @property
-    def error_bound_deg(self) -> float:
-        """The error the verdict is graded on: estimate plus two sigma."""
-        return self.error_deg + 2.0 * self.error_sigma_deg
-
     def to_dict(self) -> dict:
         """The profile's ``quality.gyro_consistency`` (what the verdict grades)."""
         return {"error_deg": self.error_deg, "error_sigma_deg": self.error_sigma_deg,
-                "error_bound_deg": self.error_bound_deg,
                 "misalignment_deg": self.misalignment_deg,
                 "misalignment_sigma_deg": self.misalignment_sigma_deg,
                 "gyro_bias_rad_s": self.gyro_bias_rad_s.tolist(), "lag_s": self.lag_s,

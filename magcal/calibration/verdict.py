@@ -10,7 +10,8 @@ direction is within 1 deg of the true one (median over the sphere of directions,
   axis, time in motion (not rest);
 - **gyro consistency** (:mod:`.consistency`), for any calibration: the calibrated field
   carried forward by the gyro against the measured one gives an estimate of the direction
-  error the promise is about; it is graded on the estimate plus two sigma (1 and 3 deg);
+  error the promise is about, with its sigma: pass when two sigma above it is within 1 deg,
+  fail when one sigma above it is beyond 3 deg;
 - **model adequacy**: a method whose model has no alignment (method 1, the ellipsoid) against
   the misalignment the recording shows;
 - the field-norm residual, the method's own 1-sigma and the samples left out.
@@ -31,6 +32,10 @@ from .excitation import FIX_MOTION
 VERDICTS = ("pass", "warn", "fail")
 #: The promise, in degrees of median direction error.
 PASS_DEG, WARN_DEG = 1.0, 3.0
+#: The gyro's estimate passes when two sigma above it is within 1 deg (a pass is what users
+#: trust unseen), fails when one sigma above it is beyond 3 deg (a fail throws the profile
+#: away); its limits are the promise's less that many sigma.
+PASS_SIGMAS, FAIL_SIGMAS = 2.0, 1.0
 #: Share of the 100 sphere regions the field visited while the segment moved. A body-worn
 #: unit cannot point everywhere (the paper's motion leaves ~60 % of the regions empty).
 COVERAGE_GOOD, COVERAGE_POOR = 25.0, 12.5
@@ -101,13 +106,13 @@ def consistency_checks(consistency: dict | None, label: str,
         return [Check(name, "fail", None, WARN_DEG, f"{name}: not known (too few samples to "
                       f"compare the field with the gyro); {FIX_MOTION}", "deg", WARN_DEG)]
     c = consistency
-    undetermined = c["error_sigma_deg"] > c["error_deg"] / 2
-    checks = [_grade(name, c["error_bound_deg"], PASS_DEG, WARN_DEG, False,
-                     f"{c['error_deg']:.2f} +- {c['error_sigma_deg']:.2f} deg (median over the "
-                     f"sphere; graded on {c['error_bound_deg']:.2f} deg, 2 sigma)",
-                     "the calibrated field does not turn as the gyro says: " + (
-                         "record a longer motion, " + FIX_MOTION if undetermined
-                         else "use a method whose model fits it (refined)"), "deg")]
+    error, sigma = c["error_deg"], c["error_sigma_deg"]
+    advice = "the calibrated field does not turn as the gyro says: " + (
+        "record a longer motion, " + FIX_MOTION if sigma > error / 2
+        else "use a method whose model fits it (refined)")
+    checks = [_grade(name, error, PASS_DEG - PASS_SIGMAS * sigma, WARN_DEG - FAIL_SIGMAS * sigma,
+                     False, f"{error:.2f} +- {sigma:.2f} deg (median over the sphere)", advice,
+                     "deg")]
     if not estimates_alignment:
         checks.append(_grade(
             "model adequacy", c["misalignment_deg"], MISALIGNMENT_GOOD_DEG,
