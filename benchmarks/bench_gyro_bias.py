@@ -15,7 +15,11 @@ Tables:
 3. distorted real copies (benchmarks/_worlds.py: a real recording calibrated by the refined
    method, then a known soft iron, offset and misalignment applied to its field in counts):
    method 2 against its model's floor (the best diagonal-gain, offset and rotation model of
-   the true distortion, fitted over the sphere) and against the ellipsoid fit.
+   the true distortion, fitted over the sphere) and against the ellipsoid fit, whose own floor
+   is the misalignment it cannot see;
+4. rest at the ends, with the bias removed: methods 1 and 2 on BROAD trial 02 distorted (vs its
+   truth) as recorded, its first 90 s, and those with 10 s more rest, with the rest longer
+   than 3 s at either end left out of their filters (as they run) and kept.
 Real data: BROAD (Laidig et al. 2021, CC BY 4.0); Inria smartphone benchmark (Michel et al.
 2017, CeCILL 2.1).
 """
@@ -29,7 +33,7 @@ from dataclasses import replace
 
 import numpy as np
 from _data import shared_data_dir  # benchmarks/_data.py: the one data locator
-from _worlds import real_sources, real_worlds
+from _worlds import misalignment_deg, real_sources, real_worlds
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
@@ -37,10 +41,11 @@ from magcal.accuracy import direction_errors_deg
 from magcal.calibration import calibrate, prepare
 from magcal.calibration.gyro_bias import GyroBias
 from magcal.calibration.model import Calibration
+from magcal.calibration.quality import motion_span
 from magcal.errors import CalibrationRefused
 from magcal.geometry import angle_between_deg, fibonacci_sphere
 from magcal.recording import load_recording
-from magcal.simulate import SCENARIOS, cut, simulate
+from magcal.simulate import SCENARIOS, add_still, cut, simulate
 
 BIASES_DEG_S = (0.0, 0.5, 1.0, 1.5, 2.0)
 RATES = (50.0, 100.0, 200.0)
@@ -124,12 +129,15 @@ def with_added_bias(recording, axis: int):
 
 
 def cuts(recording, starts: int):
-    """20-30 s cuts at ``starts`` evenly spread starts."""
+    """20-30 s cuts at ``starts`` evenly spread starts within the motion (BROAD's 30-40 s of
+    rest at either end are no calibration recording; the motion check refuses them)."""
+    first, stop = motion_span(recording)
+    begin, end = (recording.time[[first, stop - 1]] - recording.time[0])
     out = {}
     for length in CUTS_S:
-        if length >= recording.duration:
+        if length >= end - begin:
             continue
-        for start in np.linspace(0.0, recording.duration - length, starts):
+        for start in np.linspace(begin, end - length, starts):
             out[f"{length:.0f} s from {start:.0f} s"] = cut(recording, float(start), length)
     return out
 
@@ -139,7 +147,7 @@ def real(starts: int, quick: bool) -> None:
     if quick:
         sources = sources[:2]
     print(f"\n2. Real calibration recordings ({len(sources)}) and their cuts "
-          f"({', '.join(f'{c:.0f}' for c in CUTS_S)} s at {starts} starts), "
+          f"({', '.join(f'{c:.0f}' for c in CUTS_S)} s at {starts} starts within the motion), "
           f"{ADDED_DEG_S} deg/s added about x, y or z (in turn)")
     print(f"{'recording':42}{'cases':>6} {'method':9}{'refused':>8}{'diff to no added bias':>24}"
           f"{'added bias found (deg/s)':>27}")
@@ -203,25 +211,56 @@ def distorted(copies: int, quick: bool) -> None:
     print(f"\n3. Distorted real copies ({len(worlds)}: {copies} of each real recording and of a "
           "24 s cut), median direction error (deg) vs the applied truth")
     print(f"{'world':46}{'floor':>7}{'method 2':>10}{'- floor':>9}{'ellipsoid':>11}"
-          f"{'m2 +1.5 deg/s':>15}")
-    excess, versus = [], []
+          f"{'its floor':>11}{'m2 +1.5 deg/s':>15}")
+    rows = []  # (method 2 - its floor, method 2 - ellipsoid, ellipsoid floor - m2 floor)
     for world in worlds:
-        floor = model_floor_deg(world.truth)
+        floor, ellipsoid_floor = model_floor_deg(world.truth), misalignment_deg(world.truth)
         method2, _ = run(world.recording, "2")
         ellipsoid, _ = run(world.recording, "ellipsoid")
         biased, _ = run(with_added_bias(world.recording, 2), "2")
         e2 = median_deg(method2, world.truth) if method2 else np.nan
         ee = median_deg(ellipsoid, world.truth) if ellipsoid else np.nan
         eb = median_deg(biased, world.truth) if biased else np.nan
-        excess.append(e2 - floor)
-        versus.append(e2 - ee)
+        rows.append((e2 - floor, e2 - ee, ellipsoid_floor - floor))
         print(f"{world.name:46}{floor:>7.2f}{e2:>10.2f}{e2 - floor:>9.2f}{ee:>11.2f}"
-              f"{eb:>15.2f}", flush=True)
-    excess, versus = np.array(excess), np.array(versus)
+              f"{ellipsoid_floor:>11.2f}{eb:>15.2f}", flush=True)
+    excess, versus, floors = np.array(rows).T
+    worse = versus > 0
     print(f"method 2 - floor: median {np.nanmedian(excess):.2f}, worst {np.nanmax(excess):.2f} "
           f"deg; within 0.3 deg in {np.sum(excess <= 0.3)} of {len(excess)}; worse than the "
-          f"ellipsoid in {np.sum(versus > 0)} (worst by {np.nanmax(versus):.2f} deg); "
-          f"refused {np.sum(np.isnan(excess))}")
+          f"ellipsoid in {np.sum(worse)} (worst by {np.nanmax(versus):.2f} deg), "
+          f"{np.sum(worse & (floors < 0))} of them where the ellipsoid's floor is below method "
+          f"2's; refused {np.sum(np.isnan(excess))}")
+
+
+def broad_truth() -> Calibration:
+    from bench_robustness import broad_truth as truth_of
+
+    return truth_of(shared_data_dir())
+
+
+def rest_at_the_ends() -> None:
+    broad = load_recording(shared_data_dir() / "broad_02_distorted.csv.gz")
+    truth = broad_truth()
+    first = cut(broad, 0.0, 90.0)
+    cases = {"as recorded (40 s rest before, 35 after)": broad, "first 90 s": first,
+             "first 90 s, 10 s more rest before": add_still(first, 10.0)}
+    print("\n4. Rest at the ends (bias removed): BROAD 02 distorted, direction error median / "
+          "max (deg) vs truth")
+    print(f"{'recording':44}{'method':10}{'rest left out':>26}{'rest kept':>26}")
+    for name, recording in cases.items():
+        prepared = prepare(recording)
+        kept = replace(prepared, span=(0, len(recording)))
+        for m in PAPER:
+            cells = []
+            for variant in (prepared, kept):
+                result, refused = run(recording, m, variant)
+                if result is None:
+                    cells.append(f"refused ({refused.cause})")
+                    continue
+                errors = direction_errors_deg(result, truth)
+                cells.append(f"{np.median(errors):.2f} / {np.max(errors):.2f}")
+            print(f"{name:44}method {m}  {cells[0]:>26}{cells[1]:>26}", flush=True)
 
 
 def main() -> None:
@@ -234,6 +273,7 @@ def main() -> None:
     if shared_data_dir().is_dir():
         real(1 if args.quick else 2, args.quick)
         distorted(1 if args.quick else 2, args.quick)
+        rest_at_the_ends()
     else:
         print(f"\nreal recordings not found at {shared_data_dir()} (set MAGCAL_SHARED_DATA)",
               file=sys.stderr)
