@@ -107,9 +107,11 @@ def consistency_checks(consistency: dict | None, label: str,
                       f"compare the field with the gyro); {FIX_MOTION}", "deg", WARN_DEG)]
     c = consistency
     error, sigma = c["error_deg"], c["error_sigma_deg"]
-    advice = "the calibrated field does not turn as the gyro says: " + (
-        "record a longer motion, " + FIX_MOTION if sigma > error / 2
-        else "use a method whose model fits it (refined)")
+    if error <= PASS_DEG or sigma > error / 2:  # the motion did not pin the error down
+        advice = "not known closely enough: record a longer motion, " + FIX_MOTION
+    else:
+        advice = ("the calibrated field does not turn as the gyro says: use a method whose "
+                  "model fits this unit (refined)")
     checks = [_grade(name, error, PASS_DEG - PASS_SIGMAS * sigma, WARN_DEG - FAIL_SIGMAS * sigma,
                      False, f"{error:.2f} +- {sigma:.2f} deg (median over the sphere)", advice,
                      "deg")]
@@ -146,7 +148,8 @@ def _rotation(q: dict) -> Check:
 def _moving(q: dict) -> Check:
     moving, total = q["moving_s"], q["duration_s"]
     return _grade("time in motion", moving, MOVING_GOOD_S, MOVING_POOR_S, True,
-                  f"{moving:.0f} s of {total:.0f} s (the rest is still)",
+                  f"{moving:.0f} s of {total:.0f} s" + (", the rest still" if total - moving >= 1
+                                                       else ""),
                   f"move for {MOVING_GOOD_S:.0f} s or more: " + FIX_MOTION, "s")
 
 
