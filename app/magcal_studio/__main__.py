@@ -5,7 +5,8 @@ pseudo-terminal) even when a port is plugged in; ``--self-test`` opens the main 
 checks that samples arrive and plots redraw, and exits 0 (for packaging smoke tests);
 with ``--screenshots DIR`` it drives the whole wizard instead and saves one picture per page
 and results tab. ``--report OUT.pdf --recording CAL.csv [--validate VAL.csv]`` writes the
-session report without a window. Without a display the headless modes run offscreen; the
+session report without a window, ``--report OUT.pdf --set SET.json [--validate TRIAL.csv ...]``
+the set report of an exported set. Without a display the headless modes run offscreen; the
 window itself says that there is no display instead of aborting.
 """
 
@@ -39,14 +40,19 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--report", metavar="OUT.pdf",
                         help="write the session report of --recording, without a window")
     parser.add_argument("--recording", metavar="CAL.csv", help="with --report: the recording")
-    parser.add_argument("--validate", metavar="VAL.csv",
-                        help="with --report: a validation recording (Table 2, Figs. 3-5)")
+    parser.add_argument("--set", metavar="SET.json",
+                        help="with --report: the set report of an exported set.json")
+    parser.add_argument("--validate", metavar="VAL.csv", nargs="+", default=[],
+                        help="with --report: a validation recording (Table 2, Figs. 3-5); "
+                        "with --set: trial recordings, each scored with its unit")
     parser.add_argument("--units", type=int, metavar="N",
                         help="open the set window with N units (several units in one session)")
     parser.add_argument("--version", action="version", version=f"magcal {magcal.__version__}")
     args = parser.parse_args(argv)
-    if args.report and not args.recording:
-        parser.error("--report needs --recording CAL.csv")
+    if args.report and bool(args.recording) == bool(args.set):
+        parser.error("--report needs --recording CAL.csv or --set SET.json")
+    if args.recording and len(args.validate) > 1:
+        parser.error("--report --recording takes one --validate recording")
     if args.screenshots and not args.self_test:
         parser.error("--screenshots goes with --self-test")
     return args
@@ -133,18 +139,27 @@ def self_test(window, app) -> int:
 
 
 def run_report(args) -> int:
+    """The session report (exit 3 when no profile could be written: the report says why) or
+    the set report, without a window; bad input is one line and exit 2."""
     from magcal.errors import CalibrationRefused, InputError
 
-    from .report import headless_report
+    from .report import check_report_path, headless_report
+    from .unit_set.report import headless_set_report
     try:
-        path = headless_report(args.report, args.recording, args.validate)
-    except InputError as exc:
+        check_report_path(args.report)  # a missing folder is said at once, before computing
+        if args.set:
+            print(f"report written: {headless_set_report(args.report, args.set, args.validate)}")
+            return 0
+        path, profiles = headless_report(args.report, args.recording,
+                                         (args.validate or [None])[0])
+    except (InputError, CalibrationRefused) as exc:
         print(f"magcal-studio: {exc}", file=sys.stderr)
         return 2
-    except CalibrationRefused as exc:
-        print(f"magcal-studio: the calibration was refused: {exc}", file=sys.stderr)
-        return 3
     print(f"report written: {path}")
+    if not profiles:
+        print("magcal-studio: no profile written: the calibration was refused or failed its "
+              "quality checks; the report's summary says why", file=sys.stderr)
+        return 3
     return 0
 
 

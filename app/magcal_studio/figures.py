@@ -86,15 +86,16 @@ def heading_error_deg(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray
 
 
 def _follow(wrapped: np.ndarray, estimate: np.ndarray, reference: np.ndarray,
-            reference_wrapped: np.ndarray) -> np.ndarray:
-    """The estimate as the (wrapped) reference plus its difference to it within +-180 deg:
-    it breaks where the reference does, not on its own at the window's edge."""
+            reference_wrapped: np.ndarray, centres: tuple[float, ...]) -> np.ndarray:
+    """The estimate as the (wrapped) reference plus its difference to it within +-180 deg,
+    kept in the reference's window: it breaks where the reference does, and on its own only
+    where it leaves the window (never drawn up to 400 deg beside a reference near its edge)."""
     out = wrapped.copy()
     for axis in WRAPPED:
         follows = reference_wrapped[:, axis] + wrap_near(estimate[:, axis] - reference[:, axis],
                                                          0.0)
         valid = np.isfinite(follows)
-        out[valid, axis] = follows[valid]
+        out[valid, axis] = wrap_near(follows[valid], centres[axis])
     return out
 
 
@@ -113,14 +114,14 @@ def build(source: str, time: np.ndarray, euler: dict[str, np.ndarray]) -> Postur
         for axis in WRAPPED:
             angles[:, axis] = wrap_near(angles[:, axis], circular_mean_deg(like[:, axis]))
         wrapped[name] = angles
+    like = reference if has_reference else next(iter(euler.values()), np.zeros((0, 3)))
+    centres = tuple(circular_mean_deg(like[:, axis]) if axis in WRAPPED else 0.0
+                    for axis in range(3))
     if has_reference:  # estimates drawn within half a turn of the reference, sample by sample
         for name in wrapped:
             if name != REFERENCE:
                 wrapped[name] = _follow(wrapped[name], euler[name], reference,
-                                        wrapped[REFERENCE])
-    like = reference if has_reference else next(iter(euler.values()), np.zeros((0, 3)))
-    centres = tuple(circular_mean_deg(like[:, axis]) if axis in WRAPPED else 0.0
-                    for axis in range(3))
+                                        wrapped[REFERENCE], centres)
     figures = PostureFigures(source, time, wrapped, has_reference=has_reference,
                              centres=centres)
     if has_reference:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt, Signal
-from PySide6.QtGui import QIcon, QPainter, QPalette, QPen, QPixmap
+from PySide6.QtGui import QFont, QIcon, QPainter, QPalette, QPen, QPixmap
 from PySide6.QtWidgets import (
     QHBoxLayout,
     QLabel,
@@ -266,11 +266,27 @@ class PosturePlot(QWidget):
         item.setCheckState(Qt.CheckState.Checked)
         self.series.addItem(item)
 
-    def for_print(self) -> None:
-        """Only the figures: no series list, no cursor (the report names the colours)."""
+    def for_print(self, font_px: int) -> None:
+        """Only the figures, on white, with ``font_px`` type: no series list, no cursor, no
+        title line (the report paints the legend and writes the caption)."""
         self.side_panel.hide()
+        self.title.hide()
         for line in self.cursors:
             line.hide()
+        self.layout_widget.setBackground("w")
+        font = QFont(self.font())
+        font.setPixelSize(font_px)
+        for plot, title in zip(self.plots, [f"{a} (deg)" for a in ANGLES]
+                               + ["heading error (deg)"], strict=True):
+            plot.setTitle(title, size=f"{font_px}px", color="k")
+            for name in ("left", "bottom"):
+                axis = plot.getAxis(name)
+                axis.setStyle(tickFont=font)
+                axis.setPen("k")
+                axis.setTextPen("k")
+                axis.label.setFont(font)
+        for curve in self.curves.get(figures.REFERENCE, ()):  # black on white, any theme
+            curve.setPen(pg.mkPen("k", width=2, style=Qt.PenStyle.DashLine))
 
     def shown(self) -> list[str]:
         """The ticked series, in list order."""
