@@ -458,12 +458,13 @@ def keep_headings_with_next(document: QTextDocument) -> None:
                 page_break = QTextBlockFormat()
                 page_break.setPageBreakPolicy(QTextBlockFormat.PageBreakFlag.PageBreak_AlwaysBefore)
                 QTextCursor(block).mergeBlockFormat(page_break)
+                # The layout moves the blocks after a new page break lazily: lay the whole
+                # document out again, so that the next look, the drawing and the page count
+                # see where everything ended up.
+                document.markContentsDirty(0, document.characterCount())
                 moved = True
                 break
             block = following
-    # The layout moves the blocks after a new page break lazily: lay the whole document out
-    # again, so that drawing and the page count see where everything ended up.
-    document.markContentsDirty(0, document.characterCount())
 
 
 def print_document(document: QTextDocument, writer: QPdfWriter, footer: str) -> None:
