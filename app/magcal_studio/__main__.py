@@ -2,8 +2,8 @@
 
 ``--simulated`` uses the built-in simulated sensor unit (an emulated unit on a real
 pseudo-terminal) even when a port is plugged in; ``--self-test`` opens the main window on it,
-checks that samples arrive and plots redraw, and exits 0 (for packaging smoke tests);
-with ``--screenshots DIR`` it drives the whole wizard instead and saves one picture per page
+checks that samples arrive and plots redraw, and exits 0 (for packaging smoke tests), with a
+temporary library and settings (the user's are never touched); with ``--screenshots DIR`` it drives the whole wizard instead and saves one picture per page
 and results tab. ``--report OUT.pdf --recording CAL.csv [--validate VAL.csv]`` writes the
 session report without a window, ``--report OUT.pdf --set SET.json [--validate TRIAL.csv ...]``
 the set report of an exported set. Without a display the headless modes run offscreen; the
@@ -27,7 +27,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--simulated", action="store_true",
                         help="use the built-in simulated sensor unit")
     parser.add_argument("--self-test", action="store_true",
-                        help="open on the simulated unit, check data flow, exit 0 on success")
+                        help="open on the simulated unit, check data flow, exit 0 on success "
+                        "(with a temporary library and settings: nothing of yours is touched)")
     parser.add_argument("--time-scale", type=float, default=1.0, metavar="K",
                         help="simulated unit only: run its motion K times faster (demos)")
     parser.add_argument("--screenshots", metavar="DIR",
@@ -197,6 +198,19 @@ def main(argv: list[str] | None = None) -> int:
     if refusal:
         print(refusal, file=sys.stderr)
         return 2
+    if not args.self_test:
+        return run(args)
+    import tempfile
+
+    from .settings import isolate
+    # A test, not a session: its profiles, recordings and window geometry go to a folder of
+    # its own, removed at the end; the lab's library and remembered layout stay as they were.
+    with tempfile.TemporaryDirectory(prefix="magcal-self-test-") as folder:
+        isolate(folder)
+        return run(args)
+
+
+def run(args) -> int:
     from PySide6.QtCore import QCoreApplication, Qt
     from PySide6.QtGui import QIcon
     from PySide6.QtWidgets import QApplication

@@ -4,8 +4,9 @@ page and per results tab (``magcal-studio --self-test --screenshots DIR``).
 The drive is a chain of checks on a timer (never a sleep, never ``processEvents``): each step
 waits for what the operator would wait for (samples arriving, the hold-still step passing,
 the motion being ready, the computation ending), then saves the picture and acts. Each picture
-is checked for the faults a reader would see: a page wider than the window, a text cut off,
-a blank 3D view. They are printed and make the exit status 1.
+is checked for the faults a reader would see: a page wider than the window, a label elided,
+text a widget paints running out of its place, plot titles, legends and axis labels cut off or
+over each other, column titles elided, a blank 3D view. They are printed and make the exit status 1.
 """
 
 from __future__ import annotations
@@ -15,8 +16,8 @@ import re
 import sys
 from pathlib import Path
 
-from PySide6.QtCore import QElapsedTimer, QPoint, QTimer
-from PySide6.QtGui import QImage, QPainter
+from PySide6.QtCore import QElapsedTimer, QPoint, QPointF, QRect, QRectF, Qt, QTimer
+from PySide6.QtGui import QFontMetricsF, QImage, QPainter
 from PySide6.QtOpenGLWidgets import QOpenGLWidget
 from PySide6.QtWidgets import QAbstractButton, QComboBox, QLabel, QTabWidget, QWidget
 
@@ -68,6 +69,106 @@ def _describe(widget: QWidget) -> str:
     return f"{type(widget).__name__} {text[:40]!r}"
 
 
+# -- text a person sees cut off or overlapping ----------------------------------------------------
+def painted_text_problems(window: QWidget) -> list[str]:
+    """Text that widgets paint themselves (a caption, a hemisphere's name) wider than the
+    rectangle it is given or running off its widget: every ``QPainter.drawText`` made from
+    Python while the window is drawn once."""
+    calls = []
+    original = QPainter.drawText
+
+    def recording(painter, *args):
+        device = painter.device()
+        if isinstance(device, QWidget) and args and isinstance(args[-1], str):
+            calls.append((device, painter.transform(), QFontMetricsF(painter.font()), args))
+        return original(painter, *args)
+
+    QPainter.drawText = recording
+    try:
+        window.grab()
+    finally:
+        QPainter.drawText = original
+    problems = []
+    for device, transform, metrics, args in calls:
+        text = args[-1]
+        if not text.strip() or not (device.isVisible() and window.isAncestorOf(device)):
+            continue
+        if isinstance(args[0], QRectF | QRect):
+            given = QRectF(args[0])
+            needed = metrics.boundingRect(given, int(args[1]), text)
+            cut = needed.width() > given.width() + 1 or needed.height() > given.height() + 1
+        else:
+            point = QPointF(*args[:2]) if len(args) == 3 else QPointF(args[0])
+            needed = QRectF(point.x(), point.y() - metrics.ascent(),
+                            metrics.horizontalAdvance(text), metrics.height())
+            cut = False
+        shown = transform.mapRect(needed)
+        if cut or not QRectF(device.rect()).adjusted(-1, -1, 1, 1).contains(shown):
+            problems.append(f"painted text cut off: {text[:40]!r} in "
+                            f"{type(device).__name__} ({device.width()} px wide, needs "
+                            f"{shown.width():.0f})")
+    return problems
+
+
+def plot_text_problems(window: QWidget) -> list[str]:
+    """In every plot view: titles, legend entries and axis labels that run out of the view or
+    over each other, and a plot layout wider or taller than its view (cut at the side)."""
+    import pyqtgraph as pg
+    from PySide6.QtWidgets import QGraphicsTextItem
+    problems = []
+    for view in window.findChildren(pg.GraphicsView):
+        if not (view.isVisible() and window.isAncestorOf(view)):
+            continue
+        visible = view.mapToScene(view.viewport().rect()).boundingRect().adjusted(-1, -1, 1, 1)
+        central = getattr(view, "centralWidget", None)
+        if central is not None:
+            needed = central.effectiveSizeHint(Qt.SizeHint.MinimumSize)
+            if needed.width() > visible.width() + 2 or needed.height() > visible.height() + 2:
+                problems.append(f"plots need {needed.width():.0f}x{needed.height():.0f} px, "
+                                f"the view has {view.viewport().width()}x"
+                                f"{view.viewport().height()}")
+        texts = [item for item in view.scene().items() if isinstance(item, QGraphicsTextItem)
+                 and item.isVisible() and item.toPlainText().strip()]
+        boxes = [item.sceneBoundingRect() for item in texts]
+        for item, box in zip(texts, boxes, strict=True):
+            if not visible.contains(box):
+                problems.append(f"plot text cut off: {item.toPlainText()[:40]!r} "
+                                f"({box.width():.0f} px, the view shows {visible.width():.0f})")
+        for i, first in enumerate(boxes):
+            for j in range(i + 1, len(boxes)):
+                overlap = first.intersected(boxes[j])
+                if overlap.width() > 2 and overlap.height() > 2:
+                    problems.append(f"plot texts overlap: {texts[i].toPlainText()[:30]!r} and "
+                                    f"{texts[j].toPlainText()[:30]!r}")
+    return problems
+
+
+def view_text_problems(window: QWidget) -> list[str]:
+    """Tree and table headers whose titles are elided, and text views whose lines run off
+    the side (a horizontal scroll bar where a reader expects the whole line)."""
+    from PySide6.QtWidgets import QAbstractScrollArea, QHeaderView, QPlainTextEdit
+    problems = []
+    for header in window.findChildren(QHeaderView):
+        if not (header.isVisible() and window.isAncestorOf(header)) or \
+                header.orientation() != Qt.Orientation.Horizontal:
+            continue
+        model = header.model()
+        for section in range(header.count()):
+            if header.isSectionHidden(section):
+                continue
+            title = str(model.headerData(section, Qt.Orientation.Horizontal) or "")
+            if title and header.sectionSize(section) < header.sectionSizeFromContents(
+                    section).width() - 1:
+                problems.append(f"column title elided: {title!r} ({header.sectionSize(section)}"
+                                f" px of {header.sectionSizeFromContents(section).width()})")
+    for area in window.findChildren(QAbstractScrollArea):
+        if isinstance(area, QPlainTextEdit) and area.isVisible() and \
+                window.isAncestorOf(area) and area.horizontalScrollBar().maximum() > 0:
+            problems.append(f"text runs off the side of a {type(area).__name__} "
+                            f"({area.horizontalScrollBar().maximum()} px hidden)")
+    return problems
+
+
 def layout_problems(window: QWidget, width: int) -> list[str]:
     """What a reader would see wrong in the window now."""
     problems = []
@@ -81,6 +182,9 @@ def layout_problems(window: QWidget, width: int) -> list[str]:
         if widget.isVisible() and window.isAncestorOf(widget) and _clipped(widget):
             problems.append(f"clipped: {_describe(widget)} ({widget.width()} px of "
                             f"{_needed(widget)})")
+    problems += painted_text_problems(window)
+    problems += plot_text_problems(window)
+    problems += view_text_problems(window)
     return problems
 
 

@@ -358,14 +358,18 @@ def test_replay_and_posture_cursor_follow_each_other(make_window, qtbot, recordi
                                                             "fusion + method 2"]
 
 
-def test_an_estimate_near_the_window_edge_breaks_only_where_the_reference_does():
+def test_an_estimate_near_the_window_edge_stays_in_the_window_a_turn_away_at_most():
+    """An estimate follows the reference sample by sample, but is drawn within the
+    reference's window: beyond its edge it continues from the other edge (a gap there),
+    never above it (a real phone trial was drawn up to 400 deg)."""
     t = np.linspace(0, 30, 1500)
     reference = _euler(0 * t, 0 * t, 30 + 170 * np.sin(t))     # up to 200 deg: near the edge
     estimate = reference.copy()
     estimate[:, 2] = reference[:, 2] + 15                      # beyond the edge at the peaks
     data = figures.build("trial.csv", t, {figures.REFERENCE: reference, "fusion + x": estimate})
-    gaps = [np.isnan(figures.gaps_at_wraps(t, data.euler[name][:, 2])[1]).sum()
-            for name in (figures.REFERENCE, "fusion + x")]
-    assert gaps[1] == gaps[0]
-    np.testing.assert_allclose(data.euler["fusion + x"][:, 2] - data.euler[figures.REFERENCE][:, 2],
-                               15, atol=1e-9)
+    drawn = data.euler["fusion + x"][:, 2]
+    assert np.nanmax(np.abs(drawn - data.centres[2])) <= 180 + 1e-9
+    difference = drawn - data.euler[figures.REFERENCE][:, 2]
+    np.testing.assert_allclose(figures.wrap_near(difference, 0.0), 15, atol=1e-9)
+    y = figures.gaps_at_wraps(t, drawn)[1]
+    assert np.nanmax(np.abs(np.diff(y))) < 180  # a gap at the edge, no vertical line
