@@ -3,10 +3,11 @@
 ``--simulated`` uses the built-in simulated sensor unit (an emulated unit on a real
 pseudo-terminal) even when a port is plugged in; ``--self-test`` opens the main window on it,
 checks that samples arrive and plots redraw, and exits 0 (for packaging smoke tests), with a
-temporary library and settings (the user's are never touched); with ``--screenshots DIR`` it drives the whole wizard instead and saves one picture per page
-and results tab. ``--report OUT.pdf --recording CAL.csv [--validate VAL.csv]`` writes the
-session report without a window, ``--report OUT.pdf --set SET.json [--validate TRIAL.csv ...]``
-the set report of an exported set. Without a display the headless modes run offscreen; the
+temporary library and settings (the user's are never touched); with ``--screenshots DIR`` it
+drives the whole wizard instead and saves one picture per page and results tab.
+``--report OUT.pdf --recording CAL.csv [--validate VAL.csv]`` writes the session report
+without a window, ``--report OUT.pdf --set SET.json [--validate TRIAL.csv ...]`` the set
+report of an exported set. Without a display the headless modes run offscreen; the
 window itself says that there is no display instead of aborting.
 """
 

@@ -246,7 +246,7 @@ class MainWindow(QMainWindow):
         except InputError as exc:
             self.messages.show_message(str(exc), "error")
             return None
-        self.library.details.setPlainText(f"{path}\n{describe(doc)}")
+        self.library.show_text(f"{path}\n{describe(doc)}")
         self.library_dock.show()
         return doc
 

@@ -60,7 +60,7 @@ class MotionPage(Page):
         self.coverage = CoverageView()
         self.coverage_label = QLabel()
         self.live = LiveEstimatePlot()
-        self.live.setMinimumHeight(220)
+        self.live.layout_widget.setMinimumHeight(200)  # two plots, their titles and legend
         self.guidance: Guidance | None = None
         self.calibration = None  # the latest live method-1 result
         self._build()

@@ -81,8 +81,6 @@ class LibraryView(QWidget):
         self.tree.itemSelectionChanged.connect(self.show_selection)
         self.details = QPlainTextEdit(readOnly=True)
         self.details.setFont(QFontDatabase.systemFont(QFontDatabase.SystemFont.FixedFont))
-        # Columns of numbers: scroll sideways rather than wrap them into an unreadable heap.
-        self.details.setLineWrapMode(QPlainTextEdit.LineWrapMode.NoWrap)
         buttons = QHBoxLayout()
         for text, slot in (("Refresh", self.refresh), ("Delete...", self.delete_selected)):
             button = QPushButton(text)
@@ -125,13 +123,25 @@ class LibraryView(QWidget):
         entries = self.entries()
         broken = [e for e in entries if e.error]
         if broken:
-            self.details.setPlainText(broken[0].error)
+            self.show_text(broken[0].error)
         elif len(entries) == 1:
-            self.details.setPlainText(f"{entries[0].path}\n{describe(entries[0].doc)}")
+            self.show_text(f"{entries[0].path}\n{describe(entries[0].doc)}")
         elif entries:
-            self.details.setPlainText(compare([e.doc for e in entries]))
+            self.show_text(compare([e.doc for e in entries]), columns=True)
         else:
-            self.details.clear()
+            self.show_text("")
+
+    def show_text(self, text: str, columns: bool = False) -> None:
+        """Prose wraps at the dock's width; columns of numbers are never wrapped into a heap:
+        the view is made as wide as their longest line (it ran off the side at 1280 px)."""
+        self.details.setLineWrapMode(QPlainTextEdit.LineWrapMode.NoWrap if columns else
+                                     QPlainTextEdit.LineWrapMode.WidgetWidth)
+        self.details.setPlainText(text)
+        longest = max((self.details.fontMetrics().horizontalAdvance(line)
+                       for line in text.splitlines()), default=0) if columns else 0
+        frame = 2 * (self.details.frameWidth() + self.details.document().documentMargin()) + \
+            self.details.verticalScrollBar().sizeHint().width()
+        self.details.setMinimumWidth(int(longest + frame) + 2 if columns else 0)
 
     def delete_selected(self) -> None:
         entries = self.entries()

@@ -23,7 +23,10 @@ from .. import figures
 from .theme import AXIS_PENS, SERIES_COLOURS, align_left_axes, palette_colour
 
 PARAMETERS = (("sensitivity", "sensitivity G (raw per unit field)"), ("offset", "offset B (raw)"))
-LIVE_TITLES = ("sensitivity G", "offset B")  # the live plot is narrow: short titles
+#: The live plot is narrow: short titles naming the unit; the latest values go in a wrapped
+#: line below the plots (in a title they were cut off at 1024 px).
+LIVE_TITLES = ("G: change to latest (%)", "B: change to latest (%)")
+LIVE_NAMES = ("sensitivity G", "offset B")
 ANGLES = figures.ANGLES
 LEGEND_ROW_PX = 22
 
@@ -117,8 +120,7 @@ class LiveEstimatePlot(_Stack):
         # a few points: no clipping, no thinning; a legend row names the axes
         super().__init__(LIVE_TITLES, legend_columns=3, parent=parent)
         self.plots[-1].setLabel("bottom", "motion time", units="s")
-        for plot in self.plots:
-            plot.setLabel("left", "change to latest", units="%")
+        for plot in self.plots:  # the unit is in the title: two stacked y labels overlapped
             plot.getAxis("left").enableAutoSIPrefix(False)
         self.curves = [[plot.plot(pen=pg.mkPen(AXIS_PENS[a], width=2), symbol="o",
                                   symbolSize=5, symbolPen=None, symbolBrush=AXIS_PENS[a])
@@ -130,6 +132,8 @@ class LiveEstimatePlot(_Stack):
         self.waiting = QLabel(self.WAITING, wordWrap=True)
         self.waiting.setAlignment(Qt.AlignmentFlag.AlignCenter)
         self.layout().addWidget(self.waiting)
+        self.latest = QLabel(wordWrap=True)
+        self.layout().addWidget(self.latest)
         self.reset()
 
     def reset(self) -> None:
@@ -141,6 +145,8 @@ class LiveEstimatePlot(_Stack):
         for plot, title in zip(self.plots, LIVE_TITLES, strict=True):
             plot.setTitle(title)
         self.layout_widget.hide()  # no empty 0..1 axes before the first estimate
+        self.latest.clear()
+        self.latest.hide()
         self.waiting.show()
 
     def add(self, elapsed_s: float, calibration) -> None:
@@ -152,14 +158,16 @@ class LiveEstimatePlot(_Stack):
         # Three axes hundreds of units apart make flat lines on one scale: each estimate is
         # drawn as its change to the latest one (in %), which shows it settle; the latest
         # values themselves are in the title.
-        for plot, curves, title, (key, _) in zip(self.plots, self.curves, LIVE_TITLES,
-                                                 PARAMETERS, strict=True):
+        texts = []
+        for curves, name, (key, _) in zip(self.curves, LIVE_NAMES, PARAMETERS, strict=True):
             values = np.array(self.values[key])
             latest = values[-1]
-            plot.setTitle(f"{title} = {' / '.join(f'{v:.1f}' for v in latest)}")
+            texts.append(f"{name} = {' / '.join(f'{v:.1f}' for v in latest)}")
             change = 100 * (values - latest) / np.where(np.abs(latest) > 0, np.abs(latest), 1)
             for axis, curve in enumerate(curves):
                 curve.setData(self.time, change[:, axis])
+        self.latest.setText("latest (x / y / z): " + "; ".join(texts))
+        self.latest.show()
 
 
 def _swatch(colour, dashed: bool = False) -> QIcon:

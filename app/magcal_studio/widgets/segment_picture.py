@@ -6,7 +6,7 @@ themes. The athlete's left is on the viewer's right.
 
 from __future__ import annotations
 
-from PySide6.QtCore import QPointF, QRectF, Qt
+from PySide6.QtCore import QPointF, QRectF, QSize, Qt
 from PySide6.QtGui import QPainter, QPalette, QPen
 from PySide6.QtWidgets import QWidget
 
@@ -27,11 +27,19 @@ class SegmentPicture(QWidget):
     def __init__(self, parent=None):
         super().__init__(parent)
         self.segment, self.side = "forearm", "left"
-        self.setMinimumSize(160, 260)
 
     def set_segment(self, segment: str, side: str = "") -> None:
         self.segment, self.side = segment, side
+        self.updateGeometry()  # the caption's width is part of the size it needs
         self.update()
+
+    def caption(self) -> str:
+        label = f"{self.side} {self.segment}" if self.side else self.segment
+        return f"sensor on the {label}"
+
+    def minimumSizeHint(self) -> QSize:
+        """At least as wide as the caption (at 1024 px it was cut at both ends)."""
+        return QSize(max(160, self.fontMetrics().horizontalAdvance(self.caption()) + 8), 260)
 
     def _bones(self):
         """(name, side, start, end) for every drawn line, x offsets from the midline."""
@@ -65,7 +73,6 @@ class SegmentPicture(QWidget):
         radius = HEAD_RADIUS * size / 0.75
         painter.drawEllipse(point(HEAD_CENTRE), radius, radius)
         painter.setPen(palette_colour(QPalette.ColorRole.Text))
-        label = f"{self.side} {self.segment}" if self.side else self.segment
         painter.drawText(QRectF(0, self.height() - 20, self.width(), 20),
-                         Qt.AlignmentFlag.AlignCenter, f"sensor on the {label}")
+                         Qt.AlignmentFlag.AlignCenter, self.caption())
         painter.end()
