@@ -143,6 +143,56 @@ def plot_text_problems(window: QWidget) -> list[str]:
     return problems
 
 
+def tick_label_problems(window: QWidget) -> list[str]:
+    """Tick labels drawn over each other, on one axis (pyqtgraph spaces them by the axis'
+    length, not by the text's height) or across stacked plots (the end labels of two axes
+    one above the other)."""
+    import pyqtgraph as pg
+    problems = []
+    image = QImage(8, 8, QImage.Format.Format_RGB32)
+    for view in window.findChildren(pg.GraphicsView):
+        if not (view.isVisible() and window.isAncestorOf(view)):
+            continue
+        labels = []  # (axis, text, its box in the scene)
+        for axis in (i for i in view.scene().items() if isinstance(i, pg.AxisItem)
+                     and i.isVisible()):
+            painter = QPainter(image)
+            try:
+                specs = axis.generateDrawSpecs(painter)
+            finally:
+                painter.end()
+            labels += [(axis, text, axis.mapRectToScene(QRectF(rect)))
+                       for rect, _flags, text in (specs[2] if specs else []) if text]
+        for i, (axis, text, box) in enumerate(labels):
+            for other_axis, other, other_box in labels[i + 1:]:
+                overlap = box.intersected(other_box)
+                if overlap.width() > 1 and overlap.height() > 1:
+                    where = "one axis" if other_axis is axis else "two axes"
+                    problems.append(f"tick labels overlap ({where}): {text!r} and {other!r}")
+    return problems
+
+
+def overlapping_widgets(window: QWidget) -> list[str]:
+    """Widgets of one layout drawn over each other (a layout squeezed below what they
+    need, e.g. a wrapped label over a plot)."""
+    problems = []
+    for parent in [window, *window.findChildren(QWidget)]:
+        layout = parent.layout()
+        if layout is None or not (parent.isVisible() and window.isAncestorOf(parent)
+                                  or parent is window):
+            continue
+        children = [c for c in parent.findChildren(QWidget, options=Qt.FindChildOption.
+                                                   FindDirectChildrenOnly)
+                    if c.isVisible() and layout.indexOf(c) >= 0]
+        for i, first in enumerate(children):
+            for other in children[i + 1:]:
+                overlap = first.geometry().intersected(other.geometry())
+                if overlap.width() > 1 and overlap.height() > 1:
+                    problems.append(f"widgets overlap: {_describe(first)} and "
+                                    f"{_describe(other)}")
+    return problems
+
+
 def view_text_problems(window: QWidget) -> list[str]:
     """Tree and table headers whose titles are elided, and text views whose lines run off
     the side (a horizontal scroll bar where a reader expects the whole line)."""
@@ -184,6 +234,8 @@ def layout_problems(window: QWidget, width: int) -> list[str]:
                             f"{_needed(widget)})")
     problems += painted_text_problems(window)
     problems += plot_text_problems(window)
+    problems += tick_label_problems(window)
+    problems += overlapping_widgets(window)
     problems += view_text_problems(window)
     return problems
 

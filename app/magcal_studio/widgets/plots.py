@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt, Signal
-from PySide6.QtGui import QFont, QIcon, QPainter, QPalette, QPen, QPixmap
+from PySide6.QtGui import QFont, QFontMetricsF, QIcon, QPainter, QPalette, QPen, QPixmap
 from PySide6.QtWidgets import (
     QHBoxLayout,
     QLabel,
@@ -23,12 +23,14 @@ from .. import figures
 from .theme import AXIS_PENS, SERIES_COLOURS, align_left_axes, palette_colour
 
 PARAMETERS = (("sensitivity", "sensitivity G (raw per unit field)"), ("offset", "offset B (raw)"))
-#: The live plot is narrow: short titles naming the unit; the latest values go in a wrapped
-#: line below the plots (in a title they were cut off at 1024 px).
-LIVE_TITLES = ("G: change to latest (%)", "B: change to latest (%)")
+#: The live plot is small: no titles (at 1024x640 they took the plots' height), short y
+#: labels that fit a plot's height (two long ones overlapped), the latest values and what
+#: the curves are in a wrapped line below the plots (in a title they were cut off).
+LIVE_LABELS = ("\u0394G (%)", "\u0394B (%)")
 LIVE_NAMES = ("sensitivity G", "offset B")
 ANGLES = figures.ANGLES
 LEGEND_ROW_PX = 22
+TICK_LABEL_GAP = 1.6  # tick labels of a sparse axis: this many text heights apart at least
 
 
 class _Stack(QWidget):
@@ -110,6 +112,25 @@ class ConvergencePlot(_Stack):
                 plot.setYRange(low - pad, high + pad)
 
 
+class SparseAxis(pg.AxisItem):
+    """An axis whose tick labels stay at least :data:`TICK_LABEL_GAP` text heights apart
+    (pyqtgraph spaces ticks by the axis length alone: on a 50 px plot they overlapped)."""
+
+    def __init__(self, orientation, **options):
+        super().__init__(orientation, **options)
+        self.setStyle(hideOverlappingLabels=True)  # none past the ends, over the next plot's
+
+    def tickSpacing(self, minVal, maxVal, size):
+        levels = super().tickSpacing(minVal, maxVal, size)
+        height = QFontMetricsF(self.style["tickFont"] or self.font()).height()
+        least = (maxVal - minVal) * TICK_LABEL_GAP * height / max(size, 1.0)
+        kept = [(spacing, offset) for spacing, offset in levels if spacing >= least]
+        if kept or least <= 0:
+            return kept
+        power = 10.0 ** np.floor(np.log10(least))
+        return [(next(power * m for m in (1, 2, 5, 10) if power * m >= least), 0)]
+
+
 class LiveEstimatePlot(_Stack):
     """Method 1's estimates, re-run on the motion so far, against elapsed time."""
 
@@ -118,10 +139,14 @@ class LiveEstimatePlot(_Stack):
 
     def __init__(self, parent=None):
         # a few points: no clipping, no thinning; a legend row names the axes
-        super().__init__(LIVE_TITLES, legend_columns=3, parent=parent)
+        super().__init__([None] * len(LIVE_LABELS), legend_columns=3, parent=parent)
         self.plots[-1].setLabel("bottom", "motion time", units="s")
-        for plot in self.plots:  # the unit is in the title: two stacked y labels overlapped
+        for plot, label in zip(self.plots, LIVE_LABELS, strict=True):
+            plot.setAxisItems({"left": SparseAxis("left")})  # short plots: labels overlapped
+            plot.setLabel("left", label)
             plot.getAxis("left").enableAutoSIPrefix(False)
+        align_left_axes(self.plots)
+        self.plots[0].getAxis("bottom").setStyle(showValues=False)  # one time axis: below
         self.curves = [[plot.plot(pen=pg.mkPen(AXIS_PENS[a], width=2), symbol="o",
                                   symbolSize=5, symbolPen=None, symbolBrush=AXIS_PENS[a])
                         for a in range(3)]
@@ -132,7 +157,8 @@ class LiveEstimatePlot(_Stack):
         self.waiting = QLabel(self.WAITING, wordWrap=True)
         self.waiting.setAlignment(Qt.AlignmentFlag.AlignCenter)
         self.layout().addWidget(self.waiting)
-        self.latest = QLabel(wordWrap=True)
+        self.latest = QLabel(toolTip="\u0394G, \u0394B: each estimate's change to the latest "
+                             "one, in %; below the plots the latest values, x / y / z")
         self.layout().addWidget(self.latest)
         self.reset()
 
@@ -142,8 +168,6 @@ class LiveEstimatePlot(_Stack):
         for curves in self.curves:
             for curve in curves:
                 curve.setData([], [])
-        for plot, title in zip(self.plots, LIVE_TITLES, strict=True):
-            plot.setTitle(title)
         self.layout_widget.hide()  # no empty 0..1 axes before the first estimate
         self.latest.clear()
         self.latest.hide()
@@ -166,7 +190,7 @@ class LiveEstimatePlot(_Stack):
             change = 100 * (values - latest) / np.where(np.abs(latest) > 0, np.abs(latest), 1)
             for axis, curve in enumerate(curves):
                 curve.setData(self.time, change[:, axis])
-        self.latest.setText("latest (x / y / z): " + "; ".join(texts))
+        self.latest.setText("\n".join(texts))  # one line each: never wrapped over the plots
         self.latest.show()
 
 
