@@ -240,6 +240,14 @@ def layout_problems(window: QWidget, width: int) -> list[str]:
     return problems
 
 
+def settle_layouts() -> None:
+    """Lay out what was just shown (a page entered a moment ago still has its widgets at 0
+    width: the check would report them all as clipped, a picture would show them so)."""
+    from PySide6.QtCore import QCoreApplication, QEvent
+    for _ in range(4):  # nested layouts post their requests one level at a time
+        QCoreApplication.sendPostedEvents(None, QEvent.Type.LayoutRequest)
+
+
 def blank(image: QImage) -> bool:
     """One colour only (or nearly): nothing drawn."""
     small = image.scaled(64, 64)
@@ -294,6 +302,7 @@ class ScreenshotDrive:
 
     def shot(self, name: str) -> Path:
         path = self.directory / f"{name}.png"
+        settle_layouts()
         image = grab(self.window)
         image.save(str(path))
         self.saved.append(path)

@@ -1,0 +1,158 @@
+"""A self-test that is a test: it leaves the user's library, recordings and window geometry
+alone, and its clipping check reports what a person sees cut off or overlapping (each check
+shown catching its fault on a small widget made to have it)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6.QtCore import QRectF, Qt
+from PySide6.QtGui import QPainter
+from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
+
+from magcal_studio import screenshots
+
+
+def _tree(folder: Path) -> dict[str, tuple[int, int]]:
+    """Every file under ``folder`` with its size and modification time."""
+    return {str(p.relative_to(folder)): (p.stat().st_size, p.stat().st_mtime_ns)
+            for p in folder.rglob("*") if p.is_file()}
+
+
+def test_self_test_screenshots_touch_nothing_of_the_users(tmp_path):
+    home = tmp_path / "home"
+    config, data, library = home / ".config", home / ".local" / "share", tmp_path / "library"
+    remembered = config / "magcal" / "magcal-studio.conf"
+    remembered.parent.mkdir(parents=True)
+    remembered.write_text("[window]\ngeometry=@ByteArray(remembered)\n")
+    (library / "profiles").mkdir(parents=True)
+    (library / "profiles" / "lab.json").write_text("{}\n")
+    before = {folder: _tree(folder) for folder in (home, library)}
+    env = {**os.environ, "HOME": str(home), "XDG_CONFIG_HOME": str(config),
+           "XDG_DATA_HOME": str(data), "MAGCAL_DATA_DIR": str(library),
+           "QT_QPA_PLATFORM": "offscreen"}
+    done = subprocess.run([sys.executable, "-m", "magcal_studio", "--self-test", "--screenshots",
+                           str(tmp_path / "shots"), "--window-size", "1024x640",
+                           "--time-scale", "10"], env=env, capture_output=True, text=True,
+                          timeout=900)
+    assert (tmp_path / "shots" / "results-saved.png").exists(), done.stderr
+    for folder, files in before.items():
+        assert _tree(folder) == files, f"the self-test changed {folder}"
+
+
+def test_window_size_of_a_self_test_is_not_remembered(tmp_path):
+    """After ``--self-test --window-size 1024x640`` a normal launch opened at 1127x684."""
+    from PySide6.QtCore import QSettings
+
+    from magcal_studio import settings
+    isolated = tmp_path / "self-test"
+    original = settings._isolated_file
+    remembered = settings.settings().value("window/geometry")
+    try:
+        settings.isolate(isolated)
+        settings.settings().setValue("window/geometry", b"self-test")
+        settings.settings().sync()
+    finally:
+        settings._isolated_file = original
+        os.environ[settings.DATA_DIR_ENV] = str(tmp_path / "data")  # the fixture's own
+    assert QSettings(str(isolated / "magcal-studio.ini"), QSettings.Format.IniFormat).value(
+        "window/geometry") == b"self-test"
+    assert settings.settings().value("window/geometry") == remembered  # as it was
+
+
+# -- each check on a widget made to have its fault --------------------------------------------
+class Captioned(QWidget):
+    """Paints a caption centred in its full width, as the segment picture did."""
+
+    def paintEvent(self, event):
+        painter = QPainter(self)
+        painter.drawText(QRectF(0, self.height() - 20, self.width(), 20),
+                         Qt.AlignmentFlag.AlignCenter, "sensor on the right forearm")
+        painter.end()
+
+
+def _shown(qtbot, widget: QWidget, width: int, height: int) -> QWidget:
+    """``widget`` shown at that size in a window of its own (the checks look at a window's
+    descendants)."""
+    window = QWidget()
+    QVBoxLayout(window).addWidget(widget)
+    qtbot.addWidget(window)
+    window.resize(width, height)
+    window.show()
+    qtbot.waitExposed(window)
+    return window
+
+
+def test_painted_text_wider_than_its_place_is_reported(qtbot):
+    narrow = _shown(qtbot, Captioned(), 120, 80)
+    assert any("sensor on the right forearm" in p
+               for p in screenshots.painted_text_problems(narrow))
+    wide = _shown(qtbot, Captioned(), 400, 80)
+    assert screenshots.painted_text_problems(wide) == []
+
+
+def test_plot_titles_cut_off_and_stacked_y_labels_overlapping_are_reported(qtbot):
+    view = pg.GraphicsLayoutWidget()
+    for row in range(2):
+        plot = view.addPlot(row=row, col=0, title="sensitivity G = 236.0 / 211.9 / 258.2")
+        plot.setLabel("left", "change to latest", units="%")
+        plot.plot(np.arange(5.0), np.arange(5.0))
+    window = _shown(qtbot, view, 220, 150)
+    problems = screenshots.plot_text_problems(window)
+    assert any("cut off" in p and "sensitivity G" in p for p in problems), problems
+    assert any("overlap" in p and "change to latest" in p for p in problems), problems
+
+
+def test_tick_labels_drawn_over_each_other_are_reported(qtbot):
+    view = pg.GraphicsLayoutWidget()
+    plot = view.addPlot()
+    plot.plot([1.0], [0.0], symbol="o")  # one estimate: pyqtgraph shows -0.5 .. 0.5
+    window = _shown(qtbot, view, 300, 80)  # a 50 px axis: ticks 0.2 apart, 10 px
+    assert any("tick labels overlap" in p for p in screenshots.tick_label_problems(window))
+
+
+def test_widgets_of_one_layout_drawn_over_each_other_are_reported(qtbot):
+    box = QWidget()
+    layout = QVBoxLayout(box)
+    first, second = QLabel("first"), QLabel("second")
+    layout.addWidget(first)
+    layout.addWidget(second)
+    window = _shown(qtbot, box, 200, 100)
+    assert screenshots.overlapping_widgets(window) == []
+    second.setGeometry(first.geometry().translated(0, 5))  # as a squeezed layout leaves them
+    assert screenshots.overlapping_widgets(window)
+
+
+def test_a_library_comparison_is_shown_whole(make_window, qtbot):
+    """The comparison of two profiles ran off the side of the library dock at 1280x800."""
+    from magcal.calibration import calibrate
+    from magcal.library import save_to_library
+    from magcal.profile import build_profile
+    from magcal.simulate import SimulationConfig, simulate
+    recording, _ = simulate(SimulationConfig(duration_s=40.0), seed=2)
+    for method in ("1", "ellipsoid"):
+        save_to_library(build_profile(calibrate(recording, method=method),
+                                      sensor={"unit_id": "SIM-0001"}))
+    window = make_window(autoconnect=False)
+    window.resize(1280, 800)
+    window.library_dock.show()
+    window.library.refresh()
+    unit = window.library.tree.topLevelItem(0)
+    for index in range(2):
+        unit.child(index).setSelected(True)
+    qtbot.waitUntil(lambda: "B - A" in window.library.details.toPlainText())
+    assert screenshots.view_text_problems(window) == []
+
+
+def test_the_live_plots_sparse_axis_keeps_its_tick_labels_apart(qtbot):
+    from magcal_studio.widgets.plots import SparseAxis
+    view = pg.GraphicsLayoutWidget()
+    plot = view.addPlot(axisItems={"left": SparseAxis("left")})
+    plot.plot([1.0], [0.0], symbol="o")
+    window = _shown(qtbot, view, 300, 80)  # as in the test above, where they overlapped
+    assert screenshots.tick_label_problems(window) == []
