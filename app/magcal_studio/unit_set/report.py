@@ -39,7 +39,9 @@ class FiledUnit:
 
 
 def _profile_names(exported: dict | None) -> list[str | None]:
-    return [e.get("profile") for e in exported["profiles"]] if exported else []
+    """Each unit's filed profile as the table names it: file (method)."""
+    return [f"{Path(e['profile']).name} ({e.get('method') or '?'})" if e.get("profile")
+            else None for e in exported["profiles"]] if exported else []
 
 
 def summary_html(outcomes: list[UnitOutcome], exported: dict | None = None) -> str:
@@ -52,10 +54,11 @@ def summary_html(outcomes: list[UnitOutcome], exported: dict | None = None) -> s
         rows.append([outcome.member.unit_id, outcome.member.segment_label, outcome.verdict,
                      "-" if residual is None else f"{residual:.2f}",
                      outcome.shown_result.info.label if outcome.method else "-",
-                     Path(filed).name if filed else "-",
+                     filed or "-",
                      outcome.cause or ("" if filed else "not exported yet")])
     return single.table_html(["unit", "segment", "verdict", "residual (% of field)",
-                              "recommended", "profile", "remark"], rows, left=(1, 4, 5, 6))
+                              "recommended here", "profile filed", "remark"], rows,
+                             left=(1, 4, 5, 6))
 
 
 def overview_html(outcomes: list[UnitOutcome], exported: dict | None) -> str:
