@@ -194,8 +194,8 @@ def overlapping_widgets(window: QWidget) -> list[str]:
 
 
 def view_text_problems(window: QWidget) -> list[str]:
-    """Tree and table headers whose titles are elided, and text views whose lines run off
-    the side (a horizontal scroll bar where a reader expects the whole line)."""
+    """Tree and table headers whose titles are elided, and text and tree views whose lines
+    run off the side (a horizontal scroll bar where a reader expects the whole line)."""
     from PySide6.QtWidgets import QAbstractScrollArea, QHeaderView, QPlainTextEdit
     problems = []
     for header in window.findChildren(QHeaderView):
@@ -211,8 +211,9 @@ def view_text_problems(window: QWidget) -> list[str]:
                     section).width() - 1:
                 problems.append(f"column title elided: {title!r} ({header.sectionSize(section)}"
                                 f" px of {header.sectionSizeFromContents(section).width()})")
+    from PySide6.QtWidgets import QTreeView
     for area in window.findChildren(QAbstractScrollArea):
-        if isinstance(area, QPlainTextEdit) and area.isVisible() and \
+        if isinstance(area, QPlainTextEdit | QTreeView) and area.isVisible() and \
                 window.isAncestorOf(area) and area.horizontalScrollBar().maximum() > 0:
             problems.append(f"text runs off the side of a {type(area).__name__} "
                             f"({area.horizontalScrollBar().maximum()} px hidden)")

@@ -20,6 +20,7 @@ from PySide6.QtWidgets import (
 
 from magcal import library
 
+CELL = 10  # characters per compared value (a space before each, never two values run together)
 COMPARED = (("sensitivity", "sensitivity"), ("offset", "offset"),
             ("alignment_zyz_deg", "alignment ZYZ (deg)"))
 
@@ -54,9 +55,9 @@ def compare(docs: list[dict]) -> str:
     letters = "ABCDEFGH"[:len(docs)]
     lines = [f"{letter}: {doc['method']}, {_when(doc)} UTC"
              for letter, doc in zip(letters, docs, strict=True)]
-    header = "".join(f"{letter:>11}" for letter in letters)
+    header = "".join(f"{letter:>{CELL}}" for letter in letters)
     if len(docs) == 2:
-        header += f"{'B - A':>11}"
+        header += f"{'B - A':>{CELL}}"
     for key, label in COMPARED:
         rows = [d["calibration"].get(key) for d in docs]
         if any(r is None for r in rows):
@@ -64,9 +65,9 @@ def compare(docs: list[dict]) -> str:
         lines += ["", label, f"{'':6}{header}"]
         for axis, values in enumerate(zip(*rows, strict=True)):
             name = "xyz"[axis] if key != "alignment_zyz_deg" else ("psi", "theta", "phi")[axis]
-            cells = "".join(f"{v:>11.5g}" for v in values)
+            cells = "".join(f" {v:>{CELL - 1}.5g}" for v in values)
             if len(values) == 2:
-                cells += f"{values[1] - values[0]:>11.4g}"
+                cells += f" {values[1] - values[0]:>{CELL - 1}.4g}"
             lines.append(f"{name:<6}{cells}")
     return "\n".join(lines)
 
@@ -76,7 +77,9 @@ class LibraryView(QWidget):
         super().__init__(parent)
         self.messages = messages
         self.tree = QTreeWidget()
-        self.tree.setHeaderLabels(["unit / date (UTC)", "athlete", "segment", "method"])
+        # Two columns fit the dock beside the pages; who and where are in each row's tooltip
+        # and the details (four columns ran off the side at 1280x800).
+        self.tree.setHeaderLabels(["unit / date (UTC)", "method"])
         self.tree.setSelectionMode(QTreeWidget.SelectionMode.ExtendedSelection)
         self.tree.itemSelectionChanged.connect(self.show_selection)
         self.details = QPlainTextEdit(readOnly=True)
@@ -101,19 +104,22 @@ class LibraryView(QWidget):
             top = QTreeWidgetItem([unit])
             for entry in entries:
                 item = QTreeWidgetItem([entry.created_utc[:16].replace("T", " ") or
-                                        entry.path.name, entry.athlete_id, entry.segment,
-                                        entry.method or "unreadable"])
+                                        entry.path.name, entry.method or "unreadable"])
                 item.setData(0, Qt.ItemDataRole.UserRole, entry)
                 top.addChild(item)
             self.tree.addTopLevelItem(top)
         self.tree.expandAll()
-        for column in range(4):
+        for column in range(self.tree.columnCount()):
             self.tree.resizeColumnToContents(column)
         for index in range(self.tree.topLevelItemCount()):
             unit = self.tree.topLevelItem(index)
             for child in range(unit.childCount()):
                 item = unit.child(child)
-                item.setToolTip(0, str(item.data(0, Qt.ItemDataRole.UserRole).path))
+                entry = item.data(0, Qt.ItemDataRole.UserRole)
+                who = ", ".join(f"{k} {v}" for k, v in (("athlete", entry.athlete_id),
+                                                        ("segment", entry.segment)) if v)
+                for column in range(self.tree.columnCount()):
+                    item.setToolTip(column, f"{entry.path}\n{who}" if who else str(entry.path))
 
     def entries(self) -> list[library.LibraryEntry]:
         return [e for e in (i.data(0, Qt.ItemDataRole.UserRole)
