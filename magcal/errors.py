@@ -18,6 +18,11 @@ class InputError(MagcalError):
     exit_status = 2
 
 
+class DeviceError(InputError):
+    """A sensor unit refused or did not answer (a NAK, an error reply, silence during its
+    connect handshake); exit status 2 like other input the user must fix."""
+
+
 class CalibrationRefused(MagcalError):
     """The data cannot give a trustworthy calibration (exit status 3).
 

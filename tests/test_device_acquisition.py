@@ -8,7 +8,7 @@ import pytest
 
 from magcal.device.acquisition import Acquisition, NominalClock, SampleBuffer
 from magcal.device.emulator import EmulatedUnit, SampleSource
-from magcal.device.protocols import PROTOCOLS, make_decoder, make_encoder
+from magcal.device.protocols import STREAMING_PROTOCOLS, make_decoder, make_encoder
 from magcal.device.writer import meta_path_for
 from magcal.errors import InputError
 from magcal.recording import load_recording
@@ -30,7 +30,7 @@ def events(acq: Acquisition) -> list:
     return out
 
 
-@pytest.mark.parametrize("protocol", PROTOCOLS)
+@pytest.mark.parametrize("protocol", STREAMING_PROTOCOLS)
 def test_every_sample_arrives_intact_over_a_pty(protocol):
     acq = Acquisition.simulated(protocol, RATE, seconds=1.0, seed=4)
     with acq:

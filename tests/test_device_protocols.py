@@ -6,7 +6,7 @@ import pytest
 from magcal.device.emulator import simulation_config
 from magcal.device.protocols import (
     FRAME_LEN,
-    PROTOCOLS,
+    STREAMING_PROTOCOLS,
     crc16_ccitt_false,
     make_decoder,
     make_encoder,
@@ -49,7 +49,7 @@ def test_binary_frame_layout():
     assert int.from_bytes(frame[28:30], "little") == crc16_ccitt_false(frame[2:28])
 
 
-@pytest.mark.parametrize("protocol", PROTOCOLS)
+@pytest.mark.parametrize("protocol", STREAMING_PROTOCOLS)
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_round_trip_with_random_chunking(protocol, seed):
     frames, expected = stream(protocol, seed=seed)
@@ -108,7 +108,7 @@ def test_csv_ignores_header_and_rejects_backward_time():
     assert len(rows) == 3 and decoder.stats.ignored == 1 and decoder.stats.malformed == 1
 
 
-@pytest.mark.parametrize("protocol", PROTOCOLS)
+@pytest.mark.parametrize("protocol", STREAMING_PROTOCOLS)
 def test_garbage_and_corrupt_frames_are_counted_and_good_frames_kept(protocol):
     frames, expected = stream(protocol, n=400)
     encoder, rng = make_encoder(protocol), np.random.default_rng(5)
@@ -153,7 +153,7 @@ def test_repeated_frame_is_rejected():
     assert len(rows) == 3 and decoder.stats.malformed == 1 and decoder.stats.dropped == 0
 
 
-@pytest.mark.parametrize("protocol", PROTOCOLS)
+@pytest.mark.parametrize("protocol", STREAMING_PROTOCOLS)
 def test_stream_that_stops_mid_frame(protocol):
     frames, _ = stream(protocol, n=20)
     data = b"".join(frames)
@@ -176,7 +176,7 @@ def known_noise(protocol, rng, bursts):
     return [w + b"\n" for w in letters], letters
 
 
-@pytest.mark.parametrize("protocol", PROTOCOLS)
+@pytest.mark.parametrize("protocol", STREAMING_PROTOCOLS)
 def test_injected_noise_is_accounted_for_byte_by_byte(protocol):
     frames, expected = stream(protocol, n=200)
     rng = np.random.default_rng(21)
@@ -195,7 +195,7 @@ def test_injected_noise_is_accounted_for_byte_by_byte(protocol):
         assert decoder.stats.malformed == where.sum()
 
 
-@pytest.mark.parametrize("protocol", PROTOCOLS)
+@pytest.mark.parametrize("protocol", STREAMING_PROTOCOLS)
 def test_random_bytes_never_raise_and_the_stream_resynchronises(protocol):
     noise = np.random.default_rng(11).integers(0, 256, 200_000, dtype=np.uint8).tobytes()
     frames, expected = stream(protocol, n=50)
@@ -210,7 +210,7 @@ def test_random_bytes_never_raise_and_the_stream_resynchronises(protocol):
         assert decoder.stats.skipped_bytes == len(noise) + 1
 
 
-@pytest.mark.parametrize("protocol", PROTOCOLS)
+@pytest.mark.parametrize("protocol", STREAMING_PROTOCOLS)
 def test_identification_between_samples_is_kept_and_counted(protocol):
     frames, expected = stream(protocol, n=60)
     encoder = make_encoder(protocol)

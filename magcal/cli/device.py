@@ -5,6 +5,11 @@ port (each decodes and streams its own file; measured in benchmarks/bench_device
 names each recording after the unit's id, as the unit says it in the stream or as
 ``--unit-id`` gives it (one per ``--port``, in order), else after the port.
 ``magcal emulate --units N`` serves N simulated units (seeds S..S+N-1) side by side.
+
+Units with a connect handshake (``--protocol xsens-mtdata2``: an Xsens MTi) are configured by
+the reader thread at ``--rate`` (``--listen``: recorded as they already stream); a unit that
+does not answer ends the command with one line naming the port, protocol, baud rate and what to
+check. ``--segment`` (one per ``--port``) goes into each recording's ``# segment:`` line.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ from pathlib import Path, PurePath
 
 from ..device.acquisition import Acquisition, AcquisitionStats, DeviceEvent
 from ..device.emulator import TRANSPORTS, EmulatedUnit
-from ..device.protocols import PROTOCOLS
+from ..device.protocols import PROTOCOL_INFO, PROTOCOLS
 from ..device.writer import check_writable, meta_path_for
 from ..errors import InputError
 from ..outputs import safe_name
@@ -44,15 +49,25 @@ def register(commands) -> None:
     record.add_argument("--unit-id", action="append",
                         help="the unit's id for the recording's metadata (default: what the "
                         "unit says in the stream, if it does); one per --port, in order")
+    record.add_argument("--segment", action="append",
+                        help="the body segment the unit is on (e.g. 'left thigh'), for the "
+                        "recording's metadata; one per --port, in order")
     record.add_argument("--protocol", choices=PROTOCOLS,
-                        help="wire protocol (default: the sensor description's)")
+                        help="wire protocol (default: the sensor description's): "
+                        + _protocol_help())
+    record.add_argument("--listen", action="store_true",
+                        help="units with a connect handshake (xsens-mtdata2): do not configure "
+                        "the unit, record it as it already streams")
     record.add_argument("--sensor", help="sensor description id or JSON path "
                         "(default: the shipped one for the protocol)")
     record.add_argument("--seconds", type=float,
                         help="stop after this long (default: Ctrl-C or unplug)")
-    record.add_argument("--rate", type=float, help="nominal rate in Hz, stamps text protocols "
-                        "(default: the sensor description's)")
-    record.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
+    record.add_argument("--rate", type=float, help="nominal rate in Hz, stamps text protocols; "
+                        "the output rate a unit with a handshake is set to (MTi: a divisor "
+                        "of 400, field at up to 100 Hz; default: the protocol's or the sensor "
+                        "description's)")
+    record.add_argument("--baud", type=int, help="baud rate (default: the protocol's, 115200; "
+                        "921600 is common for an MTi)")
     record.add_argument("-o", "--output", required=True, type=Path,
                         help="recording CSV to write; with several ports (or an existing "
                         "folder) the folder for one <unit_id>.csv per unit")
@@ -60,7 +75,14 @@ def register(commands) -> None:
 
     emulate = commands.add_parser("emulate", help="simulated sensor units on pseudo-terminals "
                                   "(or loopback sockets)")
-    emulate.add_argument("--protocol", choices=PROTOCOLS, default="binary-v1")
+    emulate.add_argument("--protocol", choices=PROTOCOLS, default="binary-v1",
+                         help=_protocol_help())
+    emulate.add_argument("--config-mode", action="store_true",
+                         help="units with a handshake: power up in config mode (silent until "
+                         "told to measure) instead of measuring at --rate")
+    emulate.add_argument("--no-answer", action="store_true",
+                         help="units with a handshake: stream but never answer (a unit whose "
+                         "receive line is not connected)")
     emulate.add_argument("--sensor", help="sensor description (default: the protocol's)")
     emulate.add_argument("--rate", type=float, help="samples per second (default: the sensor's)")
     emulate.add_argument("--link", type=Path, help="also make a symlink to the port here")
@@ -93,6 +115,10 @@ def register(commands) -> None:
     emulate.set_defaults(run=run_emulate)
 
 
+def _protocol_help() -> str:
+    return "; ".join(f"{name}: {info.label}" for name, info in PROTOCOL_INFO.items())
+
+
 def run_ports(args) -> int:
     from serial.tools import list_ports
     found = sorted(list_ports.comports(), key=lambda p: p.device)
@@ -110,37 +136,44 @@ def run_record(args) -> int:
         raise InputError(f"give --protocol (one of {', '.join(PROTOCOLS)}) or --sensor")
     if args.seconds is not None and args.seconds <= 0:
         raise InputError(f"--seconds {args.seconds} is not positive: give the duration to record")
-    unit_ids = _unit_ids(args.unit_id, len(args.port))
+    unit_ids = _per_port(args.unit_id, len(args.port), "--unit-id", "the units' own ids")
+    segments = _per_port(args.segment, len(args.port), "--segment", "no segment")
+    metas = [{k: v for k, v in (("unit_id", u), ("segment", s)) if v}
+             for u, s in zip(unit_ids, segments, strict=True)]
     _interrupt_on_sigterm()
     if len(args.port) > 1 or args.output.is_dir():
-        return _record_many(args, sensor, unit_ids)
-    return _record_one(args, sensor, unit_ids[0])
+        return _record_many(args, sensor, metas)
+    return _record_one(args, sensor, metas[0])
 
 
-def _unit_ids(given: list[str] | None, ports: int) -> list[str | None]:
+def _per_port(given: list[str] | None, ports: int, option: str, default: str) -> list:
     if not given:
         return [None] * ports
     if len(given) != ports:
-        raise InputError(f"{len(given)} --unit-id for {ports} --port: give one per port, in the "
-                         "same order, or none (the units' own ids)")
+        raise InputError(f"{len(given)} {option} for {ports} --port: give one per port, in the "
+                         f"same order, or none ({default})")
     return list(given)
 
 
 def _acquisition(args, sensor, port: str) -> Acquisition:
-    return Acquisition(port, args.protocol, sensor, rate_hz=args.rate, baudrate=args.baud)
+    return Acquisition(port, args.protocol, sensor, rate_hz=args.rate, baudrate=args.baud,
+                       configure=not args.listen)
 
 
-def _record_one(args, sensor, unit_id: str | None) -> int:
+def _record_one(args, sensor, meta: dict[str, str]) -> int:
     port = args.port[0]
     acq = _acquisition(args, sensor, port)
     check_writable(args.output)
     # Before start: the recording has every sample; its header waits for the unit's id.
-    acq.record_identified(lambda info: args.output, {"unit_id": unit_id} if unit_id else None)
+    acq.record_identified(lambda info: args.output, meta or None)
     acq.start()
     try:
         disconnect = _watch(acq, args.seconds)
     finally:
         acq.stop()
+    if acq.failure:  # the unit did not answer its handshake: nothing was recorded
+        acq.discard_recording()
+        raise InputError(acq.failure)
     stats = acq.stats
     if not stats.samples:
         acq.discard_recording()
@@ -166,6 +199,9 @@ def _watch(acq: Acquisition, seconds: float | None):
                 event = None
             stats = acq.stats
             print(f"\r{_progress(stats)}", end="", file=sys.stderr, flush=True)
+            if event and event.kind == "failed":
+                print(file=sys.stderr)
+                return None
             if event and event.kind == "disconnected":
                 print(file=sys.stderr)
                 return event
@@ -181,15 +217,16 @@ def _watch(acq: Acquisition, seconds: float | None):
     return None
 
 
-def _record_many(args, sensor, unit_ids: list[str | None]) -> int:
+def _record_many(args, sensor, metas: list[dict[str, str]]) -> int:
     """One reader thread and one streamed recording per port; see the module docstring."""
     folder = _output_folder(args.output)
     names = RecordingNames(folder)
     units = []
-    for port, unit_id in zip(args.port, unit_ids, strict=False):
+    for port, meta in zip(args.port, metas, strict=False):
         acq = _acquisition(args, sensor, port)
-        acq.record_identified(lambda info, p=port, u=unit_id: names.claim(u or info.get(
-            "unit_id"), p), {"unit_id": unit_id} if unit_id else None)
+        unit_id = meta.get("unit_id")
+        acq.record_identified(lambda info, p=port, u=unit_id: names.claim(
+            u or info.get("unit_id"), p), meta or None)
         units.append(acq)
     _start_all(units)
     try:
@@ -285,6 +322,10 @@ def _collect_events(units: list[Acquisition], ended: dict[int, DeviceEvent]) -> 
                 ended[index] = event
                 print(f"\nmagcal record: {_unit_label(acq)} disconnected ({event.cause}): "
                       "check its cable and power; the other units go on", file=sys.stderr)
+            elif event.kind == "failed":
+                ended[index] = event
+                print(f"\nmagcal record: {event.message} The other units go on.",
+                      file=sys.stderr)
             elif event.kind == "error":
                 print(f"\nmagcal record: {_unit_label(acq)}: {event.message}", file=sys.stderr)
 
@@ -320,6 +361,8 @@ def _report_many(units: list[Acquisition], ended: dict[int, DeviceEvent],
         if not stats.samples or writer is None:
             acq.discard_recording()
             silent.append(index)
+            if acq.failure:
+                continue  # said when it happened
             print(f"magcal record: no valid {acq.protocol} samples from {acq.port} "
                   f"({stats.bytes} bytes received): no recording for it; check --protocol, "
                   "--baud and that the unit is streaming", file=sys.stderr)
@@ -331,6 +374,8 @@ def _report_many(units: list[Acquisition], ended: dict[int, DeviceEvent],
                   f"samples: {ended[index].cause or 'disconnected'}; its recording up to then "
                   f"is in {writer.path}", file=sys.stderr)
     if len(silent) == len(units):
+        if len(units) == 1 and units[0].failure:
+            raise InputError(units[0].failure)
         raise InputError(f"no valid samples from any of {', '.join(a.port for a in units)}: "
                          "check --protocol, --baud and that the units are streaming")
     short = set(ended) | set(silent)
@@ -373,7 +418,8 @@ def run_emulate(args) -> int:
               f"({units[0].sensor.id}) over {units[0].transport}: "
               + ", ".join(f"{u.unit_id or 'unit'} on {u.port}" for u in units)
               + f"; record with\n  magcal record {ports} --protocol {units[0].protocol} "
-              f"--seconds 60 -o {target}\nCtrl-C stops.", file=sys.stderr, flush=True)
+              f"--rate {units[0].rate_hz:g} --seconds 60 -o {target}\nCtrl-C stops.",
+              file=sys.stderr, flush=True)
         while not all(unit.wait(0.5 / len(units)) for unit in units):
             pass
     except KeyboardInterrupt:
@@ -393,6 +439,7 @@ def _emulated_units(args) -> list[EmulatedUnit]:
     if args.units < 1:
         raise InputError(f"--units {args.units}: give at least 1")
     sensor = load_sensor(args.sensor) if args.sensor else None
+    options = _device_options(args)
     units = []
     for k in range(args.units):
         suffix = f"-{k + 1}" if args.units > 1 else ""
@@ -403,8 +450,22 @@ def _emulated_units(args) -> list[EmulatedUnit]:
             args.protocol, args.rate, sensor, seconds=args.seconds, garbage=args.garbage,
             drop=args.drop, bad_crc=args.bad_crc, unplug_after=args.unplug_after,
             seed=args.seed + k, link=link, unit_id=unit_id, transport=args.transport,
-            tcp_port=tcp_port, time_scale=args.time_scale))
+            tcp_port=tcp_port, time_scale=args.time_scale, device_options=options))
     return units
+
+
+def _device_options(args) -> dict | None:
+    """--config-mode / --no-answer for a device model (units with a handshake)."""
+    if not PROTOCOL_INFO[args.protocol].device:
+        if args.config_mode or args.no_answer:
+            raise InputError(f"--config-mode and --no-answer are for units with a connect "
+                             f"handshake; {args.protocol} units just stream")
+        return None
+    if args.unit_id:
+        raise InputError(f"--unit-id: an emulated {args.protocol} unit says its own id when "
+                         "asked (drawn from --seed): leave --unit-id out")
+    options = {"streaming": False} if args.config_mode else {}
+    return {**options, "answers": False} if args.no_answer else options
 
 
 def _save_truths(units: list[EmulatedUnit], path: Path | None) -> None:

@@ -25,6 +25,16 @@ Identification: what the unit says about itself in the stream (``unit_id``; see
 recording where a callback says (e.g. ``DIR/<unit_id>.csv``) with ``# unit_id:`` in its
 header; a unit that does not identify itself in time is recorded without one.
 
+Units that must be asked before they stream (the Xsens MTi, the Shimmer3: a protocol with a
+``handshake`` in :data:`magcal.device.protocols.PROTOCOL_INFO`) are connected by the reader
+thread itself, never the caller's: it drives the protocol's handshake
+(:mod:`magcal.device.handshake`; ``configure=False`` just listens), emitting a ``handshake``
+event per step, then ``connected``; the metadata the unit gave (``unit_id``, ``model``,
+``rate_hz``, ``mag_rate_hz``...) goes into :attr:`device_info` and every recording's header.
+A unit that does not answer, or refuses, ends the reader with a ``failed`` event whose message
+names the port, the protocol, the baud rate and what to check (also in :attr:`failure`).
+:meth:`stop` sends the protocol's ``farewell()`` (e.g. stop streaming) before closing.
+
 The reader uses blocking reads with a timeout; a ``socket://`` port (pyserial's reports only
 "something is waiting") reads everything available at once rather than byte by byte.
 
@@ -49,11 +59,18 @@ import numpy as np
 import serial
 from serial.urlhandler import protocol_socket
 
-from ..errors import InputError
+from ..errors import DeviceError, InputError
 from ..recording import Recording
 from ..sensors import SensorDescription
 from ..serialise import utc_now
-from .protocols import DecoderStats, check_protocol, make_decoder, sensor_for_protocol
+from .handshake import ConnectOptions, Exchange, HandshakeError, run_handshake
+from .protocols import (
+                        PROTOCOL_INFO,
+                        DecoderStats,
+                        check_protocol,
+                        make_decoder,
+                        sensor_for_protocol,
+)
 from .writer import RecordingWriter
 
 READ_TIMEOUT_S = 0.1
@@ -65,7 +82,9 @@ MAX_CHUNK = 65536
 
 @dataclass(frozen=True)
 class DeviceEvent:
-    """``kind``: ``"connected"``, ``"disconnected"`` (the port failed or closed: ``cause`` says
+    """``kind``: ``"handshake"`` (a step of a unit's connect handshake), ``"connected"``,
+    ``"failed"`` (the unit did not answer its handshake or refused it: the reader has ended,
+    ``cause`` names the step), ``"disconnected"`` (the port failed or closed: ``cause`` says
     why), ``"stopped"`` (:meth:`Acquisition.stop`) or ``"error"`` (e.g. the recording could not
     be written)."""
 
@@ -186,20 +205,28 @@ class Acquisition:
 
     ``protocol`` defaults to the sensor description's; ``sensor`` (a SensorDescription) to the
     shipped description for the protocol; ``rate_hz`` (the nominal rate, used to stamp text
-    protocols) to the description's. :meth:`start` after a disconnect reconnects: the buffer,
-    the counters and the time base restart.
+    protocols; the rate a handshake asks for) to the protocol's or the description's;
+    ``baudrate`` to the protocol's (115200). ``configure=False``: a unit with a handshake is
+    only listened to, as it streams. :meth:`start` after a disconnect reconnects: the buffer,
+    the counters and the time base restart (and the handshake runs again).
     """
 
     def __init__(self, port: str, protocol: str | None = None,
                  sensor: SensorDescription | None = None, *, rate_hz: float | None = None,
-                 baudrate: int = 115200, buffer_seconds: float = 120.0,
-                 on_event: Callable[[DeviceEvent], None] | None = None):
+                 baudrate: int | None = None, buffer_seconds: float = 120.0,
+                 on_event: Callable[[DeviceEvent], None] | None = None,
+                 configure: bool = True):
         self.protocol = protocol or (sensor.protocol if sensor else "binary-v1")
         check_protocol(self.protocol)
+        self.info = PROTOCOL_INFO[self.protocol]
         self.sensor = sensor or sensor_for_protocol(self.protocol)
         self.port = str(port)
-        self.rate_hz = float(rate_hz or self.sensor.rate_hz)
-        self.baudrate = baudrate
+        self.connect_options = ConnectOptions(rate_hz=rate_hz, configure=configure)
+        self.rate_hz = float(rate_hz or self.info.rate_hz or self.sensor.rate_hz)
+        self.baudrate = baudrate or self.info.baudrate
+        self.failure = ""  # the message of the latest failed handshake
+        if self.info.handshake:  # a pure generator: its first step checks the options now
+            next(self.info.handshake(self.connect_options))
         self.buffer = SampleBuffer(max(1, int(buffer_seconds * self.rate_hz)))
         self.events: queue.Queue[DeviceEvent] = queue.Queue()
         self.on_event = on_event
@@ -221,7 +248,7 @@ class Acquisition:
         unit. ``unit_options`` go to EmulatedUnit (``seconds``, ``garbage``, ``seed``...)."""
         from .emulator import EmulatedUnit
         unit = EmulatedUnit(protocol, rate_hz, **unit_options).start(paused=True)
-        acq = cls(unit.port, protocol, unit.sensor, rate_hz=unit.rate_hz)
+        acq = cls(unit.port, protocol, unit.sensor, rate_hz=rate_hz or unit.rate_hz)
         acq.emulator = unit
         return acq
 
@@ -232,7 +259,7 @@ class Acquisition:
             return
         self._reset()
         self._serial = open_port(self.port, self.baudrate)
-        self._read = _chunk_reader(self._serial)
+        self._read = chunk_reader(self._serial)
         self._stop.clear()
         self._started = time.monotonic()
         self._thread = threading.Thread(target=self._run, name=f"acquisition {self.port}",
@@ -240,7 +267,8 @@ class Acquisition:
         self._thread.start()
         if self.emulator:
             self.emulator.resume()  # the simulated unit streams from sample 0 once we listen
-        self._emit("connected", f"reading {self.protocol} from {self.port}")
+        if not self.info.handshake:
+            self._emit("connected", f"reading {self.protocol} from {self.port}")
 
     def stop(self, timeout: float = 2.0) -> None:
         """Stop reading, close the port and any recording; also stops an owned emulator."""
@@ -307,9 +335,10 @@ class Acquisition:
 
     @property
     def device_info(self) -> dict[str, str]:
-        """What the unit said about itself so far (e.g. ``{"unit_id": "SIM-0003"}``)."""
+        """What the unit said about itself so far (e.g. ``{"unit_id": "SIM-0003"}``; after a
+        handshake also ``model``, ``rate_hz``...)."""
         with self._lock:
-            return dict(self._decoder.device_info)
+            return {**self._decoder.device_info, **self._unit_meta}
 
     def recording_meta(self) -> dict[str, object]:
         time_base = ("device clock" if self._decoder.has_device_time else
@@ -318,7 +347,7 @@ class Acquisition:
             if "unit_id" in self._decoder.device_info else {}
         return {**unit, "port": self.port, "protocol": self.protocol, "sensor": self.sensor.id,
                 "model": self.sensor.model, "mag_unit": self.sensor.mag_unit,
-                "rate_hz": self.rate_hz, "time_base": time_base}
+                "rate_hz": self.rate_hz, "time_base": time_base, **self._unit_meta}
 
     # -- state ------------------------------------------------------------------------------
     @property
@@ -344,6 +373,7 @@ class Acquisition:
             self._first_arrival = self._last_arrival = 0.0
             self._started = 0.0
             self._decode_s = self._max_decode_s = 0.0
+            self._unit_meta: dict[str, str] = {}  # what the handshake returned
         self.buffer.clear()
 
     def _emit(self, kind: str, message: str, cause: str = "") -> None:
@@ -354,13 +384,18 @@ class Acquisition:
 
     # -- reader thread ----------------------------------------------------------------------
     def _run(self) -> None:
-        cause = ""
+        cause = failure = ""
         try:
+            if self.info.handshake:
+                self._connect_unit()
             while not self._stop.is_set():
                 data = self._read()
                 if data:
                     self._ingest(data, time.monotonic())
                 self._tick_writer()
+            self._say_farewell()
+        except InputError as exc:  # the unit did not answer or refused (DeviceError)
+            failure, cause = self._failure_message(exc), str(exc)
         except (serial.SerialException, OSError) as exc:
             cause = str(exc) or type(exc).__name__
         finally:
@@ -369,11 +404,57 @@ class Acquisition:
             self._serial.close()
             ended = f"disconnected: {cause}" if cause else "stopped"
             self._close_writer(ended)
-            if cause:
+            if failure:
+                self.failure = failure
+                self._emit("failed", failure, cause)
+            elif cause:
                 self._emit("disconnected", f"{self.port} disconnected ({cause}): check the "
                            "cable and the unit's power, then reconnect", cause)
             else:
                 self._emit("stopped", f"stopped reading {self.port}")
+
+    def _connect_unit(self) -> None:
+        """Drive the protocol's handshake; the bytes after its last reply are data."""
+        def step(ex: Exchange, reply: bytes) -> None:
+            answer = "answered" if reply else ("sent" if ex.expect is None else
+                                               "no answer, going on")
+            self._emit("handshake", f"{self.protocol} on {self.port}: {ex.what} {answer}")
+        meta, rest = run_handshake(self.info.handshake(self.connect_options), self._serial.write,
+                                   self._read, self._stop.is_set, step)
+        with self._lock:
+            self._unit_meta = {k: str(v) for k, v in meta.items()}
+            if "unit_id" in meta:
+                self._decoder.device_info["unit_id"] = str(meta["unit_id"])
+        if self._stop.is_set():
+            return
+        said = ", ".join(f"{k} {v}" for k, v in meta.items() if k in ("unit_id", "model",
+                                                                    "rate_hz", "mag_rate_hz"))
+        self._emit("connected", f"reading {self.protocol} from {self.port}"
+                   + (f" ({said})" if said else ""))
+        if rest:
+            self._ingest(rest, time.monotonic())
+
+    def _failure_message(self, exc: InputError) -> str:
+        if not isinstance(exc, DeviceError):
+            return f"{self.info.label} on {self.port}: {exc}"
+        if isinstance(exc, HandshakeError):
+            heard = (f"{exc.received} bytes came that were not an answer: the baud rate or "
+                     "the protocol may be wrong" if exc.received else "nothing came back")
+            what = f"no answer to {exc.what}"
+        else:
+            heard, what = "", str(exc).rstrip(".")
+        return (f"{self.info.label} on {self.port} ({self.protocol}, {self.baudrate} baud): "
+                f"{what}" + (f"; {heard}" if heard else "") + f". Check {self.info.check}.")
+
+    def _say_farewell(self) -> None:
+        """Tell the unit we are going (e.g. stop streaming); it may already be gone."""
+        goodbye = self.info.farewell() if self.info.farewell else b""
+        if goodbye:
+            try:
+                self._serial.write(goodbye)
+                self._serial.flush()
+            except (serial.SerialException, OSError):
+                pass
 
     def _ingest(self, data: bytes, arrival: float) -> None:
         with self._lock:
@@ -459,7 +540,7 @@ class _PendingRecording:
         return force or (bool(self.rows) and (known or late))
 
 
-def _chunk_reader(ser: serial.SerialBase) -> Callable[[], bytes]:
+def chunk_reader(ser: serial.SerialBase) -> Callable[[], bytes]:
     """A function returning what the port has now, waiting up to its timeout for a byte.
 
     pyserial's ``in_waiting`` counts queued bytes on serial ports; on ``socket://`` it is only

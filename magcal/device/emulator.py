@@ -19,6 +19,14 @@ identifies itself in the stream every ``ID_INTERVAL_S`` (``unit_id``, default
 ``SIM-<seed>``; see :mod:`magcal.device.protocols`), so a recorder joining at any time learns
 who it is within that time (socket: also first thing to each new client).
 
+Units that must be asked before they stream (a protocol with a device model in
+:data:`magcal.device.protocols.PROTOCOL_INFO`: the MTi's :class:`~magcal.device.xbus.MtiDevice`)
+are served by their model: the emulator reads what the client writes, sends back what
+``device.receive`` answers, and streams ``device.frames`` only while ``device.streaming``, at
+the rate the client configured (``device.rate_hz``; the field at ``device.mag_rate_hz``:
+``mag`` rows are NaN between field samples). A new rate restarts the simulated motion.
+``device_options`` go to the model (e.g. ``streaming=False``: a unit in config mode).
+
 Faults, each drawn per frame from a seeded generator: ``garbage`` (a burst of line noise before
 the frame), ``drop`` (the frame is not sent; binary-v1's ``seq`` still advances, as on a unit
 whose radio lost it), ``bad_crc`` (binary-v1: a wrong CRC; text: a broken separator) and
@@ -45,12 +53,13 @@ import numpy as np
 from ..errors import InputError
 from ..sensors import SensorDescription
 from ..simulate import SCENARIOS, SimulationConfig, Simulator
-from .protocols import Encoder, make_encoder, sensor_for_protocol
+from .protocols import PROTOCOL_INFO, Encoder, check_protocol, make_encoder, sensor_for_protocol
 
 DRAIN_TIMEOUT_S = 1.0  # at the end, wait this long for a reader to take what was sent
 ID_INTERVAL_S = 0.5    # the unit repeats its identification this often
 TRANSPORTS = ("pty", "socket")
 TRANSPORT_ENV = "MAGCAL_EMULATOR_TRANSPORT"
+POLL_S = 0.005         # a device model checks for commands this often
 LOOPBACK = "127.0.0.1"  # the socket transport serves this address only
 
 
@@ -176,6 +185,7 @@ class EmulatorStats:
     garbage_bytes: int = 0
     lost_bytes: int = 0     # not written: the port's buffer was full, or no client (socket)
     id_frames: int = 0      # identification frames or lines sent
+    replies: int = 0        # answers to commands (device models)
 
 
 class EmulatedUnit:
@@ -202,10 +212,16 @@ class EmulatedUnit:
                  link: str | os.PathLike | None = None, motion_seconds: float | None = None,
                  log_send_times: bool = False, time_scale: float = 1.0,
                  encoder: Encoder | None = None, unit_id: str | None = None,
-                 transport: str | None = None, tcp_port: int = 0):
+                 transport: str | None = None, tcp_port: int = 0,
+                 device_options: dict | None = None):
+        check_protocol(protocol)
         self.sensor = sensor or sensor_for_protocol(protocol)
         self.protocol = protocol
-        self.rate_hz = float(rate_hz or self.sensor.rate_hz)
+        model = PROTOCOL_INFO[protocol].device
+        self.device = model(rate_hz=rate_hz, seed=seed, **(device_options or {})) \
+            if model and not encoder else None
+        self.rate_hz = float(self.device.rate_hz if self.device else
+                             rate_hz or self.sensor.rate_hz)
         for name, value in (("garbage", garbage), ("drop", drop), ("bad-crc", bad_crc)):
             if not 0.0 <= value <= 1.0:
                 raise InputError(f"--{name} {value} is not a fraction: use a value from 0 to 1")
@@ -217,15 +233,22 @@ class EmulatedUnit:
         if link and self.transport != "pty":
             raise InputError("--link needs the pty transport: the socket transport's port is "
                              "a URL (socket://127.0.0.1:PORT)")
-        self.unit_id = _checked_unit_id(f"SIM-{seed:04d}" if unit_id is None else unit_id)
+        self.time_scale = time_scale
         self.send_rate_hz = self.rate_hz * time_scale
-        self.encoder = encoder or make_encoder(protocol, self.sensor)
-        self._identification = (self.encoder.identify({"unit_id": self.unit_id})
-                                if self.unit_id else b"")
+        if self.device:  # the model says who it is when asked (e.g. the MTi's DeviceID)
+            self.unit_id = getattr(self.device, "unit_id", "")
+            self.encoder, self._identification = None, b""
+        else:
+            self.unit_id = _checked_unit_id(f"SIM-{seed:04d}" if unit_id is None else unit_id)
+            self.encoder = encoder or make_encoder(protocol, self.sensor)
+            self.device = _StreamingDevice(self.encoder, self.rate_hz)
+            self._identification = (self.encoder.identify({"unit_id": self.unit_id})
+                                    if self.unit_id else b"")
         self.faults = {"garbage": garbage, "drop": drop, "bad_crc": bad_crc}
         self.seconds, self.unplug_after = seconds, unplug_after
         self.stats = EmulatorStats()
         self.send_log: list[tuple[int, float]] | None = [] if log_send_times else None
+        self.motion_seconds = motion_seconds
         self.source = SampleSource(self.sensor, self.rate_hz, seed, motion_seconds)
         self.seed = seed
         self._rng = np.random.default_rng([seed, 1])
@@ -235,6 +258,7 @@ class EmulatedUnit:
         self._link = (_PtyLink(Path(link) if link else None) if self.transport == "pty"
                       else _SocketLink(tcp_port, greeting=self._identification))
         self._next_id = 0.0
+        self._field_every, self._frame_index = 1, 0
         self.port = ""
 
     @property
@@ -282,20 +306,34 @@ class EmulatedUnit:
     # -- streaming --------------------------------------------------------------------------
     def _run(self) -> None:
         end = min(s for s in (self.seconds, self.unplug_after, float("inf")) if s is not None)
+        answers = not isinstance(self.device, _StreamingDevice)
         try:
             while not (self._streaming.wait(0.1) or self._stop.is_set()):
                 pass
-            start, sent_index = time.monotonic(), 0
-            last_index = (math.ceil(end * self.send_rate_hz - 1e-9) if math.isfinite(end)
-                          else math.inf)  # 1e-9: 1.2 s x 250 Hz is 300 frames, not 301
-            while not self._stop.is_set() and sent_index < last_index:  # every frame due
+            start, epoch, sent_index, last_index = time.monotonic(), None, 0, math.inf
+            while not self._stop.is_set():
                 elapsed = time.monotonic() - start
-                due = min(int(elapsed * self.send_rate_hz) + 1, last_index)
+                if answers:
+                    self._answer(self._link.read())
+                if not self.device.streaming:
+                    epoch = None
+                    if elapsed >= end:
+                        break
+                    self._stop.wait(POLL_S)
+                    continue
+                if epoch is None:  # streaming (again): from frame 0 of the configured rate
+                    epoch, sent_index = elapsed, 0
+                    self._follow_rate()
+                    last_index = (math.ceil((end - epoch) * self.send_rate_hz - 1e-9)
+                                  if math.isfinite(end) else math.inf)  # 1.2 s x 250 Hz: 300
+                if sent_index >= last_index:
+                    break
+                due = min(int((elapsed - epoch) * self.send_rate_hz) + 1, last_index)
                 if due > sent_index:
                     self._send(self._frames(due - sent_index), sent_index, elapsed)
                     sent_index = due
-                ahead = sent_index / self.send_rate_hz - (time.monotonic() - start)
-                self._stop.wait(max(0.0, ahead))
+                ahead = epoch + sent_index / self.send_rate_hz - (time.monotonic() - start)
+                self._stop.wait(max(0.0, min(ahead, POLL_S) if answers else ahead))
             if end == self.unplug_after and not self._stop.is_set():
                 half = self._frames(1)[0]
                 self._write(half[:len(half) // 2])
@@ -303,8 +341,30 @@ class EmulatedUnit:
         finally:
             self._link.close()
 
+    def _answer(self, data: bytes) -> None:
+        if data:
+            reply = self.device.receive(data)
+            if reply:
+                self._write(reply)
+                self.stats.replies += 1
+
+    def _follow_rate(self) -> None:
+        """The client may have configured another rate: the simulated motion restarts at it."""
+        if self.device.rate_hz != self.rate_hz:
+            self.rate_hz = float(self.device.rate_hz)
+            self.send_rate_hz = self.rate_hz * self.time_scale
+            self.source = SampleSource(self.sensor, self.rate_hz, self.seed, self.motion_seconds)
+        self._field_every = _field_every(self.rate_hz, getattr(self.device, "mag_rate_hz", None))
+        self._frame_index = 0
+
     def _frames(self, n: int) -> list[bytes]:
-        return self.encoder.encode(*self.source.take(n))
+        time_s, gyr, acc, mag = self.source.take(n)
+        if self._field_every != 1:  # a lower-rate field: NaN between its samples
+            index = self._frame_index + np.arange(n)
+            mag = np.where((index % self._field_every == 0)[:, None] if self._field_every
+                           else False, mag, np.nan)
+        self._frame_index += n
+        return self.device.frames(time_s, gyr, acc, mag)
 
     def _send(self, frames: list[bytes], first_index: int, elapsed: float) -> None:
         draws = self._rng.random((len(frames), 3))
@@ -316,7 +376,8 @@ class EmulatedUnit:
         for index, frame, (u_garbage, u_drop, u_bad) in zip(
                 range(first_index, first_index + len(frames)), frames, draws, strict=False):
             if u_garbage < self.faults["garbage"]:
-                junk = self.encoder.garbage(self._rng)
+                junk = self.device.garbage(self._rng) if hasattr(self.device, "garbage") \
+                    else _random_bytes(self._rng)
                 out.append(junk)
                 self.stats.garbage_bursts += 1
                 self.stats.garbage_bytes += len(junk)
@@ -324,7 +385,7 @@ class EmulatedUnit:
                 self.stats.dropped += 1
                 continue
             if u_bad < self.faults["bad_crc"]:
-                frame = self.encoder.corrupt(frame)
+                frame = getattr(self.device, "corrupt", _corrupt_last_byte)(frame)
                 self.stats.corrupted += 1
             out.append(frame)
             kept.append(index)
@@ -339,6 +400,38 @@ class EmulatedUnit:
         written = self._link.write(data)
         self.stats.lost_bytes += len(data) - written
         return written == len(data)
+
+
+class _StreamingDevice:
+    """A unit that streams from power-up and ignores what it is sent (the encoder's
+    protocols): the device-model interface around an Encoder."""
+
+    streaming = True
+
+    def __init__(self, encoder: Encoder, rate_hz: float):
+        self.encoder, self.rate_hz = encoder, rate_hz
+        self.corrupt, self.garbage = encoder.corrupt, encoder.garbage
+
+    def receive(self, data: bytes) -> bytes:
+        return b""
+
+    def frames(self, time_s, gyr, acc, mag) -> list[bytes]:
+        return self.encoder.encode(time_s, gyr, acc, mag)
+
+
+def _field_every(rate_hz: float, mag_rate_hz: float | None) -> int:
+    """Every how many frames the field is sampled (1: every frame; 0: never)."""
+    if mag_rate_hz is None or mag_rate_hz >= rate_hz:
+        return 1
+    return max(1, round(rate_hz / mag_rate_hz)) if mag_rate_hz > 0 else 0
+
+
+def _random_bytes(rng: np.random.Generator) -> bytes:
+    return rng.integers(0, 256, rng.integers(1, 40), dtype=np.uint8).tobytes()
+
+
+def _corrupt_last_byte(frame: bytes) -> bytes:
+    return frame[:-1] + bytes([frame[-1] ^ 0x5A])
 
 
 def _checked_unit_id(unit_id: str) -> str:
@@ -379,6 +472,13 @@ class _PtyLink:
             except BlockingIOError:
                 break
         return written
+
+    def read(self) -> bytes:
+        """What the client wrote (non-blocking)."""
+        try:
+            return os.read(self._master, 4096)
+        except (BlockingIOError, OSError):
+            return b""
 
     def drain(self, timeout: float) -> None:
         """Give a reader the chance to take the bytes still in the pty before it closes.
@@ -441,6 +541,21 @@ class _SocketLink:
                 self._drop_client()
                 break
         return written
+
+    def read(self) -> bytes:
+        """What the client wrote (non-blocking); b"" also when it hung up (then dropped)."""
+        client = self._client or self._accept()
+        if not client:
+            return b""
+        try:
+            data = client.recv(4096)
+        except BlockingIOError:
+            return b""
+        except OSError:
+            data = b""
+        if not data:
+            self._drop_client()
+        return data
 
     def _accept(self) -> socket.socket | None:
         try:

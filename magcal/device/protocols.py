@@ -12,6 +12,18 @@ on bad bytes: it resynchronises, and counts every problem in :class:`DecoderStat
 Encoders do the reverse, one ``bytes`` object per sample, so that the emulator can drop,
 corrupt or interleave garbage frame by frame.
 
+**Registry**: :data:`PROTOCOL_INFO` describes every protocol (:class:`ProtocolInfo`). Units that
+stream as soon as they are powered (``binary-v1``, ``motioncal``, ``csv``) have an encoder for
+the emulator. Units that must be asked first (the Xsens MTi, :mod:`magcal.device.xbus`; the
+Shimmer3) have, in their own module, a ``handshake(options)`` generator of
+:class:`~magcal.device.handshake.Exchange` steps that the acquisition drives in its reader
+thread, a ``farewell()`` sent when it stops, optionally a ``probe()`` generator that identifies
+the unit without changing its configuration (:func:`magcal.device.detect`), and a device
+model (``<Name>Device``) that the emulator serves: ``receive(data) -> reply bytes``,
+``streaming``, ``rate_hz`` (optionally ``mag_rate_hz``, ``unit_id``, ``corrupt(frame)``) and
+``frames(time_s, gyr, acc, mag) -> list[bytes]`` (``mag`` rows NaN where no field is sent).
+Device models are constructed as ``Device(rate_hz=None, seed=0, **options)``.
+
 **Identification** (an extension of CONTRACTS section 5; readers that do not know it skip it as
 noise): a unit may say who it is, repeated in the stream (a reader can join at any time).
 ``binary-v1``: an info frame ``A5 5A | len=n (u8, 1..64) | type=0x02 | n bytes of UTF-8
@@ -27,6 +39,7 @@ import math
 import re
 import struct
 from binascii import crc_hqx
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -34,7 +47,6 @@ import numpy as np
 from ..errors import InputError
 from ..sensors import DEFAULT_SENSOR, SensorDescription, available_sensors, load_sensor
 
-PROTOCOLS = ("binary-v1", "motioncal", "csv")
 ROW_WIDTH = 10  # device time + 9 sensor values
 
 SYNC = b"\xa5\x5a"
@@ -80,7 +92,7 @@ def sensor_for_protocol(protocol: str) -> SensorDescription:
 
 
 def check_protocol(protocol: str) -> None:
-    if protocol not in PROTOCOLS:
+    if protocol not in PROTOCOL_INFO:
         raise InputError(f"unknown protocol '{protocol}': use one of {', '.join(PROTOCOLS)}")
 
 
@@ -422,15 +434,52 @@ class CsvEncoder(Encoder):
                 for row in table.tolist()]
 
 
-_DECODERS = {c.protocol: c for c in (BinaryV1Decoder, MotionCalDecoder, CsvDecoder)}
-_ENCODERS = {c.protocol: c for c in (BinaryV1Encoder, MotionCalEncoder, CsvEncoder)}
+@dataclass(frozen=True)
+class ProtocolInfo:
+    """One wire protocol: its name for people, decoder, and how a unit is connected."""
+
+    label: str                       # e.g. "Xsens / Movella MTi (Xbus, MTData2)"
+    decoder: type[Decoder]
+    handshake: Callable | None = None   # handshake(ConnectOptions) -> Exchange generator
+    farewell: Callable[[], bytes] | None = None
+    probe: Callable | None = None       # probe() -> Exchange generator: identify, change nothing
+    device: type | None = None          # the emulator's device model
+    baudrate: int = 115200              # the unit's default
+    rate_hz: float | None = None        # default output rate (None: the sensor description's)
+    encoder: type[Encoder] | None = None  # units that just stream: the emulator's encoder
+    check: str = "that the unit is powered, streaming and connected to this port"
 
 
 def make_decoder(protocol: str, sensor: SensorDescription | None = None) -> Decoder:
     check_protocol(protocol)
-    return _DECODERS[protocol](sensor)
+    return PROTOCOL_INFO[protocol].decoder(sensor)
 
 
 def make_encoder(protocol: str, sensor: SensorDescription | None = None, **options) -> Encoder:
     check_protocol(protocol)
-    return _ENCODERS[protocol](sensor, **options)
+    encoder = PROTOCOL_INFO[protocol].encoder
+    if encoder is None:
+        raise InputError(f"protocol '{protocol}' has a device model, not an encoder: emulate it "
+                         "with EmulatedUnit(protocol=...)")
+    return encoder(sensor, **options)
+
+
+from . import xbus  # noqa: E402  (xbus builds on Decoder above)
+
+PROTOCOL_INFO: dict[str, ProtocolInfo] = {
+    "binary-v1": ProtocolInfo("Lab unit (magcal binary frame)", BinaryV1Decoder,
+                              encoder=BinaryV1Encoder),
+    "motioncal": ProtocolInfo("MotionCal text lines (Adafruit/PJRC sketches)", MotionCalDecoder,
+                              encoder=MotionCalEncoder),
+    "csv": ProtocolInfo("CSV text lines", CsvDecoder, encoder=CsvEncoder),
+    "xsens-mtdata2": ProtocolInfo(
+        "Xsens / Movella MTi (Xbus, MTData2)", xbus.XbusDecoder, handshake=xbus.handshake,
+        farewell=xbus.farewell, probe=xbus.probe, device=xbus.MtiDevice, baudrate=115200,
+        rate_hz=xbus.DEFAULT_RATE_HZ,
+        check="that the MTi is powered and on this port, that its baud rate is the one given "
+              "(--baud; 115200 by default, 921600 is common) and that no other program (MT "
+              "Manager) holds the port"),
+}
+PROTOCOLS = tuple(PROTOCOL_INFO)
+PROTOCOL_LABELS = {name: info.label for name, info in PROTOCOL_INFO.items()}
+STREAMING_PROTOCOLS = tuple(name for name, info in PROTOCOL_INFO.items() if info.encoder)

@@ -5,6 +5,11 @@ as leading ``# key: value`` comment lines (which :func:`magcal.recording.load_re
 in ``Recording.meta``). Error counts are only known at the end, so they live in a side file
 ``REC.csv.meta.json``, rewritten atomically at every flush and at close.
 
+Rows without a field sample (a lower-rate magnetometer, CONTRACTS section 2) have NaN field
+values: they are written as empty ``mag`` cells. The header's ``# dropped_samples:`` line is
+written padded and rewritten in place at every flush, so it holds the count so far (a crash
+leaves the count at the last flush).
+
 Rows are written whole with one unbuffered ``write`` per flush, at least once a second: a
 crash or an unplugged cable leaves a recording that loads, holding everything flushed.
 """
@@ -26,6 +31,7 @@ from ..serialise import utc_now
 
 FLUSH_INTERVAL_S = 0.5
 _FORMAT = ["%.6f"] + ["%.10g"] * 9  # time to the microsecond, sensors at full precision
+COUNT_WIDTH = 20  # room for the dropped-samples count, rewritten in place
 
 
 def check_writable(path: str | Path) -> None:
@@ -69,9 +75,11 @@ class RecordingWriter:
         except OSError as exc:
             raise InputError(f"cannot write {self.path} ({exc.strerror or exc}): "
                              "choose a writable output path") from None
-        header = csv_header({**self.meta, "errors": f"see {self.meta_path.name}"},
-                            SENSOR_COLUMNS)
-        self._file.write(header.encode())
+        header = csv_header({**self.meta, "errors": f"see {self.meta_path.name}",
+                             "dropped_samples": f"{0:<{COUNT_WIDTH}}"}, SENSOR_COLUMNS).encode()
+        self._dropped_at = header.index(b"# dropped_samples: ") + len(b"# dropped_samples: ")
+        self._dropped = 0
+        self._file.write(header)
         self._write_side_file({})
 
     def write(self, rows: np.ndarray) -> None:
@@ -79,7 +87,7 @@ class RecordingWriter:
             return
         text = io.StringIO()
         np.savetxt(text, rows[:, :10], delimiter=",", fmt=_FORMAT)
-        self._pending.append(text.getvalue())
+        self._pending.append(text.getvalue().replace("nan", ""))  # no field sample: empty
         if not self.samples:
             self.first_time = float(rows[0, 0])
         self.samples += len(rows)
@@ -99,6 +107,12 @@ class RecordingWriter:
             self._file.write("".join(self._pending).encode())
             self._pending.clear()
             os.fsync(self._file.fileno())
+        dropped = int(status.get("dropped", self._dropped))
+        if dropped != self._dropped:
+            self._file.seek(self._dropped_at)
+            self._file.write(f"{dropped:<{COUNT_WIDTH}}".encode())
+            self._file.seek(0, os.SEEK_END)
+            self._dropped = dropped
         self._write_side_file(status, ended)
         self._last_flush = time.monotonic()
 
