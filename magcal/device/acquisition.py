@@ -296,8 +296,13 @@ class Acquisition:
         self.stop()
 
     # -- recording --------------------------------------------------------------------------
-    def record_to(self, path: str | Path, meta: dict | None = None) -> RecordingWriter:
-        """Stream every sample from now on to ``path`` (see :mod:`magcal.device.writer`)."""
+    def record_to(self, path: str | Path, meta: dict | None = None) -> RecordingWriter | None:
+        """Stream every sample from now on to ``path`` (see :mod:`magcal.device.writer`).
+        Before a unit's handshake has completed the file is opened with its first sample,
+        so that its header has what the unit said (then None is returned)."""
+        if self.info.handshake and not self._connected:
+            self.record_identified(lambda info: Path(path), meta, wait_s=0.0)
+            return None
         writer = RecordingWriter(path, {**self.recording_meta(), **(meta or {})})
         with self._lock:
             previous, self._writer, self._pending = self._writer, writer, None
@@ -374,6 +379,7 @@ class Acquisition:
             self._started = 0.0
             self._decode_s = self._max_decode_s = 0.0
             self._unit_meta: dict[str, str] = {}  # what the handshake returned
+            self._connected = False  # the handshake (if any) has completed
         self.buffer.clear()
 
     def _emit(self, kind: str, message: str, cause: str = "") -> None:
@@ -425,6 +431,7 @@ class Acquisition:
             self._unit_meta = {k: str(v) for k, v in meta.items()}
             if "unit_id" in meta:
                 self._decoder.device_info["unit_id"] = str(meta["unit_id"])
+            self._connected = not self._stop.is_set()
         if self._stop.is_set():
             return
         said = ", ".join(f"{k} {v}" for k, v in meta.items() if k in ("unit_id", "model",

@@ -198,8 +198,9 @@ class EmulatedUnit:
     length of the simulated calibration motion (the seed's, see :func:`unit_config`),
     repeated. ``seconds`` ends the stream cleanly, ``unplug_after`` ends it in the middle of a
     frame; either closes the port, as pulling the cable does. ``log_send_times`` keeps
-    ``(sample_index, time.monotonic())`` per frame in :attr:`send_log` (for latency
-    measurements).
+    ``(sample_index, time.monotonic())`` per good frame sent (not dropped, not corrupted) in
+    :attr:`send_log` (for latency measurements and exact accounting; a device model's index
+    restarts when it starts streaming again).
 
     Thread-safety: :meth:`start`, :meth:`stop` and :meth:`wait` may be called from any thread;
     :attr:`stats` and :attr:`send_log` are written by the streaming thread only.
@@ -368,7 +369,7 @@ class EmulatedUnit:
 
     def _send(self, frames: list[bytes], first_index: int, elapsed: float) -> None:
         draws = self._rng.random((len(frames), 3))
-        out, kept = [], []
+        out, kept, corrupted_before = [], [], self.stats.corrupted
         if self._identification and elapsed >= self._next_id:
             out.append(self._identification)
             self.stats.id_frames += 1
@@ -384,13 +385,15 @@ class EmulatedUnit:
             if u_drop < self.faults["drop"]:
                 self.stats.dropped += 1
                 continue
-            if u_bad < self.faults["bad_crc"]:
-                frame = getattr(self.device, "corrupt", _corrupt_last_byte)(frame)
-                self.stats.corrupted += 1
             out.append(frame)
-            kept.append(index)
+            if u_bad < self.faults["bad_crc"]:
+                out[-1] = getattr(self.device, "corrupt", _corrupt_last_byte)(frame)
+                self.stats.corrupted += 1
+            else:
+                kept.append(index)
+        corrupted = self.stats.corrupted - corrupted_before
         if self._write(b"".join(out)):
-            self.stats.sent += len(kept)
+            self.stats.sent += len(kept) + corrupted
             if self.send_log is not None:
                 now = time.monotonic()
                 self.send_log.extend((index, now) for index in kept)

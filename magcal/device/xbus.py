@@ -163,11 +163,18 @@ class XbusDecoder(Decoder):
         return None
 
     def _mtdata2(self, data: bytes) -> tuple | None:
+        """A row, or None: for a packet that does not parse or repeats the last one
+        (malformed), or one without time stamp, acceleration or rate of turn (ignored; its
+        PacketCounter still counts, so it leaves no gap)."""
         items = mtdata2_items(data)
-        if items is None or not {SAMPLE_TIME_FINE, ACCELERATION, RATE_OF_TURN} <= items.keys():
-            self.stats.malformed += 1
+        if items is None or SAMPLE_TIME_FINE not in items:
+            self.stats.malformed += items is None
+            self.stats.ignored += items is not None
             return None
         if not self._advance(items.get(PACKET_COUNTER), items[SAMPLE_TIME_FINE]):
+            return None
+        if not {ACCELERATION, RATE_OF_TURN} <= items.keys():
+            self.stats.ignored += 1
             return None
         row = [self._elapsed_ticks / TICKS_PER_S] + [math.nan] * 9
         for xdi, column in _VECTORS.items():
