@@ -1,12 +1,15 @@
 """Sensor-unit connection benchmark: loss, decoder throughput, latency, fault accounting.
 
 Several units live (8 x 200 Hz, 60 s; --quick: 10 s) over each transport (pty, loopback
-socket): the units run in a child process (as real units are outside the recorder), each port
-has its own reader thread that decodes and streams a recording to disk, as
-``magcal record --port ... -o DIR`` does. Per unit: frames sent, received, lost, sequence
-gaps; the recorder's CPU use (process time over wall time, all threads); latency from the
-unit's write to the reader's read (same monotonic clock in both processes) and the reader's
-time to decode and queue one read.
+socket), of mixed protocols (by default every protocol with an emulated device model or
+encoder that can stream at that rate: binary-v1 and the Xsens MTi's xsens-mtdata2, plus
+shimmer3 where registered; units with a handshake are connected by their reader thread and
+start streaming when it has configured them): the units run in a child process (as real
+units are outside the recorder), each port has its own reader thread that decodes and
+streams a recording to disk, as ``magcal record --port ... -o DIR`` does. Per unit: frames
+sent, received, lost, sequence gaps; the recorder's CPU use (process time over wall time,
+all threads); latency from the unit's write to the reader's read (same monotonic clock in
+both processes) and the reader's time to decode and queue one read.
 
 Over a real pseudo-terminal (EmulatedUnit -> pty -> pyserial -> Acquisition):
   * samples sent vs received at 200 Hz and 1000 Hz (binary-v1), end-to-end latency
@@ -17,6 +20,7 @@ Offline: decoder throughput per protocol in samples per CPU-second (time.process
     python benchmarks/bench_device.py            # 8 units x 60 s; 10 s per single-unit run
     python benchmarks/bench_device.py --quick    # 8 units x 10 s; 2 s per single-unit run
     python benchmarks/bench_device.py --units 4 --rate 500 --multi-seconds 20
+    python benchmarks/bench_device.py --protocols binary-v1   # the units of one protocol
 """
 
 from __future__ import annotations
@@ -34,7 +38,15 @@ import numpy as np
 
 from magcal.device.acquisition import Acquisition
 from magcal.device.emulator import EmulatedUnit, SampleSource, ptys_available
-from magcal.device.protocols import PROTOCOLS, make_decoder, make_encoder, sensor_for_protocol
+from magcal.device.protocols import (
+    PROTOCOL_INFO,
+    PROTOCOLS,
+    make_decoder,
+    make_encoder,
+    sensor_for_protocol,
+)
+
+MIXED = [name for name in ("binary-v1", "xsens-mtdata2", "shimmer3") if name in PROTOCOL_INFO]
 
 
 def stream_over_pty(protocol: str, rate: float, seconds: float, **faults) -> dict:
@@ -51,10 +63,19 @@ def stream_over_pty(protocol: str, rate: float, seconds: float, **faults) -> dic
     return result
 
 
+def wire_frames(protocol: str, sensor, n: int) -> list[bytes]:
+    """``n`` simulated samples as the protocol's unit sends them (its encoder, or its device
+    model at its default rate)."""
+    device = PROTOCOL_INFO[protocol].device
+    if device:
+        unit = device()
+        return unit.frames(*SampleSource(sensor, unit.rate_hz).take(n))
+    return make_encoder(protocol, sensor).encode(*SampleSource(sensor, 1000.0).take(n))
+
+
 def decoder_throughput(protocol: str, n: int = 100_000, chunk: int = 4096) -> float:
     sensor = sensor_for_protocol(protocol)
-    frames = make_encoder(protocol, sensor).encode(*SampleSource(sensor, 1000.0).take(n))
-    data = b"".join(frames)
+    data = b"".join(wire_frames(protocol, sensor, n))
     decoder = make_decoder(protocol, sensor)
     start = time.process_time()
     decoded = sum(len(decoder.feed(data[i:i + chunk])) for i in range(0, len(data), chunk))
@@ -63,11 +84,15 @@ def decoder_throughput(protocol: str, n: int = 100_000, chunk: int = 4096) -> fl
     return n / elapsed
 
 
-def serve_units(count: int, rate: float, seconds: float, transport: str, folder: Path) -> None:
+def serve_units(count: int, rate: float, seconds: float, transport: str, folder: Path,
+                protocols: list[str]) -> None:
     """The child process: ``count`` paused units; prints their ports, streams on 'go' (stdin),
-    then saves each unit's send log and counts in ``folder``."""
-    units = [EmulatedUnit("binary-v1", rate, seed=k + 1, seconds=seconds, transport=transport,
-                          log_send_times=True).start(paused=True) for k in range(count)]
+    then saves each unit's send log and counts in ``folder``. Units with a handshake wait in
+    config mode until their reader has configured them."""
+    units = [EmulatedUnit(protocols[k % len(protocols)], rate, seed=k + 1, seconds=seconds,
+                          transport=transport, log_send_times=True,
+                          device_options=_config_mode(protocols[k % len(protocols)]))
+             .start(paused=True) for k in range(count)]
     print(json.dumps([u.port for u in units]), flush=True)
     sys.stdin.readline()
     cpu0, wall0 = time.process_time(), time.monotonic()
@@ -84,15 +109,22 @@ def serve_units(count: int, rate: float, seconds: float, transport: str, folder:
                                                    "wall_s": wall}))
 
 
-def units_live(count: int, rate: float, seconds: float, transport: str) -> dict:
+def _config_mode(protocol: str) -> dict | None:
+    return {"streaming": False} if PROTOCOL_INFO[protocol].device else None
+
+
+def units_live(count: int, rate: float, seconds: float, transport: str,
+               protocols: list[str]) -> dict:
     """``count`` units streamed live into one recorder (this process); see the docstring."""
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         child = subprocess.Popen(
             [sys.executable, __file__, "--serve", str(count), str(rate), str(seconds), transport,
-             str(folder)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+             str(folder), ",".join(protocols)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+            text=True)
         ports = json.loads(child.stdout.readline())
-        units = [Acquisition(port, "binary-v1", rate_hz=rate) for port in ports]
+        units = [Acquisition(port, protocols[k % len(protocols)], rate_hz=rate)
+                 for k, port in enumerate(ports)]
         for acq in units:
             acq.record_identified(lambda info, f=folder: f / f"{info.get('unit_id', 'x')}.csv")
             acq.start()
@@ -115,7 +147,8 @@ def _unit_row(k: int, acq: Acquisition, served: dict, folder: Path) -> dict:
     samples, stats = acq.buffer.drain(), acq.stats
     unit_id = acq.device_info.get("unit_id", "?")
     sent_at = np.load(folder / f"send_{k}.npy")
-    row = {"unit": unit_id, "sent": served["units"][unit_id]["sent"], "received": len(samples),
+    row = {"unit": unit_id, "protocol": acq.protocol,
+           "sent": served["units"][unit_id]["sent"], "received": len(samples),
            "gaps": stats.dropped, "crc": stats.crc_errors, "written": acq.last_writer.samples,
            "latency_ms": (float("nan"),) * 3,
            "decode_us": 1e6 * stats.decode_s / max(stats.samples, 1),
@@ -126,25 +159,25 @@ def _unit_row(k: int, acq: Acquisition, served: dict, folder: Path) -> dict:
     return row
 
 
-def print_units_live(count: int, rate: float, seconds: float) -> None:
-    print(f"{count} units x {rate:g} Hz live for {seconds:g} s, binary-v1, one reader thread "
-          "per unit, recordings streamed to disk")
-    print(f"{'transport':>9} {'unit':>9} {'sent':>7} {'received':>9} {'written':>8} "
-          f"{'lost':>5} {'gaps':>5} {'latency ms median':>18} {'p99':>6} {'max':>6} "
+def print_units_live(count: int, rate: float, seconds: float, protocols: list[str]) -> None:
+    print(f"{count} units x {rate:g} Hz live for {seconds:g} s, {' / '.join(protocols)}, one "
+          "reader thread per unit, recordings streamed to disk")
+    print(f"{'transport':>9} {'protocol':>13} {'unit':>9} {'sent':>7} {'received':>9} "
+          f"{'written':>8} {'lost':>5} {'gaps':>5} {'latency ms median':>18} {'p99':>6} {'max':>6} "
           f"{'decode us/sample':>17} {'max ms':>7}")
     load = _load()
     transports = ["pty", "socket"] if ptys_available() else ["socket"]
     for transport in transports:
-        result = units_live(count, rate, seconds, transport)
+        result = units_live(count, rate, seconds, transport, protocols)
         for r in result["rows"]:
             median, p99, worst = r["latency_ms"]
-            print(f"{transport:>9} {r['unit']:>9} {r['sent']:7d} {r['received']:9d} "
-                  f"{r['written']:8d} {r['sent'] - r['received']:5d} {r['gaps']:5d} "
-                  f"{median:18.2f} {p99:6.2f} {worst:6.1f} {r['decode_us']:17.1f} "
+            print(f"{transport:>9} {r['protocol']:>13} {r['unit']:>9} {r['sent']:7d} "
+                  f"{r['received']:9d} {r['written']:8d} {r['sent'] - r['received']:5d} "
+                  f"{r['gaps']:5d} {median:18.2f} {p99:6.2f} {worst:6.1f} {r['decode_us']:17.1f} "
                   f"{r['max_decode_ms']:7.2f}")
         sent = sum(r["sent"] for r in result["rows"])
         lost = sum(r["sent"] - r["received"] for r in result["rows"])
-        print(f"{transport:>9} {'all':>9} {sent:7d} {sent - lost:9d} {'':8} {lost:5d}   "
+        print(f"{transport:>9} {'':>13} {'all':>9} {sent:7d} {sent - lost:9d} {'':8} {lost:5d}   "
               f"recorder CPU {100 * result['cpu'] / result['wall']:.0f} % of one core "
               f"({result['cpu']:.1f} s in {result['wall']:.1f} s); emulators (child) "
               f"{100 * result['child_cpu'] / result['child_wall']:.0f} %")
@@ -162,8 +195,9 @@ def _load() -> tuple[float, ...]:
 
 def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "--serve":
-        count, rate, seconds, transport, folder = sys.argv[2:7]
-        serve_units(int(count), float(rate), float(seconds), transport, Path(folder))
+        count, rate, seconds, transport, folder, protocols = sys.argv[2:8]
+        serve_units(int(count), float(rate), float(seconds), transport, Path(folder),
+                    protocols.split(","))
         return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
@@ -172,9 +206,12 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=200.0)
     parser.add_argument("--multi-seconds", type=float, help="override the units-live duration")
     parser.add_argument("--only-multi", action="store_true", help="skip the single-unit runs")
+    parser.add_argument("--protocols", default=",".join(MIXED),
+                        help=f"the units' protocols, in turn (default {','.join(MIXED)})")
     args = parser.parse_args()
     seconds = 2.0 if args.quick else 10.0
-    print_units_live(args.units, args.rate, args.multi_seconds or (10.0 if args.quick else 60.0))
+    print_units_live(args.units, args.rate, args.multi_seconds or (10.0 if args.quick else 60.0),
+                     args.protocols.split(","))
     if args.only_multi:
         return
 
@@ -188,9 +225,9 @@ def main() -> None:
               f"{r['stats'].dropped:5d} {median:18.2f} {p99:7.2f}")
 
     print("\nDecoder throughput (offline, 100k samples fed in 4 KiB chunks)")
-    print(f"{'protocol':>10} {'samples per CPU-second':>24}")
+    print(f"{'protocol':>13} {'samples per CPU-second':>24}")
     for protocol in PROTOCOLS:
-        print(f"{protocol:>10} {decoder_throughput(protocol):24,.0f}")
+        print(f"{protocol:>13} {decoder_throughput(protocol):24,.0f}")
 
     print(f"\nFaults over a pty at 1000 Hz, {seconds:g} s: "
           "1 % garbage bursts, 1 % corrupted frames")
