@@ -127,7 +127,9 @@ def simulation_config(sensor: SensorDescription, rate_hz: float,
 
     The simulator models the paper's unit (magnetometer in counts). For a unit that reports a
     field unit (e.g. uT) the magnetometer's sensitivity and offset are rescaled to the
-    description's nominal sensitivity, keeping the same relative imperfections.
+    description's nominal sensitivity, keeping the same relative imperfections; a description
+    with ``emulated_mag_residual`` (a unit calibrated in the factory, e.g. the MTi's field in
+    a.u. near 1) keeps that fraction of them (sensitivity spread and offset).
     """
     paper = unit_config(seed)
     config = paper.with_overrides(rate_hz=rate_hz, gyro_lsb_per_deg_s=sensor.gyro_lsb_per_deg_s,
@@ -136,9 +138,15 @@ def simulation_config(sensor: SensorDescription, rate_hz: float,
         return config
     nominal = SCENARIOS["paper"].mag_sensitivity  # the same scale for every seed
     scale = float(np.mean(sensor.nominal_sensitivity)) / float(np.mean(nominal))
+    sensitivity, offset = scale * np.asarray(paper.mag_sensitivity), \
+        scale * np.asarray(paper.mag_offset)
+    residual = sensor.extra.get("emulated_mag_residual")
+    if residual is not None:  # a factory-calibrated field (MTi): the imperfections shrunk
+        mean = float(np.mean(sensor.nominal_sensitivity))
+        sensitivity = mean + float(residual) * (sensitivity - np.mean(sensitivity))
+        offset = float(residual) * offset
     return config.with_overrides(
-        mag_sensitivity=tuple(scale * np.asarray(paper.mag_sensitivity)),
-        mag_offset=tuple(scale * np.asarray(paper.mag_offset) + sensor.nominal_offset),
+        mag_sensitivity=tuple(sensitivity), mag_offset=tuple(offset + sensor.nominal_offset),
         mag_quantise=False)  # the encoder quantises to the wire's resolution
 
 
