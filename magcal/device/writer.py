@@ -5,9 +5,8 @@ as leading ``# key: value`` comment lines (which :func:`magcal.recording.load_re
 in ``Recording.meta``). Error counts are only known at the end, so they live in a side file
 ``REC.csv.meta.json``, rewritten atomically at every flush and at close.
 
-Rows without a field sample (a lower-rate magnetometer, CONTRACTS section 2) have NaN field
-values: they are written as empty ``mag`` cells. The header's ``# dropped_samples:`` line is
-written padded and rewritten in place at every flush, so it holds the count so far (a crash
+The header's ``# dropped_samples:`` line (samples the unit sent that never arrived) is written
+padded and rewritten in place at every flush, so it holds the count so far (a crash
 leaves the count at the last flush).
 
 Rows are written whole with one unbuffered ``write`` per flush, at least once a second: a
@@ -26,7 +25,7 @@ import numpy as np
 
 from .. import __version__, outputs
 from ..errors import InputError
-from ..recording import SENSOR_COLUMNS, csv_header, write_atomic
+from ..recording import SENSOR_COLUMNS, blank_missing_field, csv_header, write_atomic
 from ..serialise import utc_now
 
 FLUSH_INTERVAL_S = 0.5
@@ -53,6 +52,8 @@ def meta_path_for(path: str | Path) -> Path:
 
 class RecordingWriter:
     """Append ``(n, 10)`` rows ``time_s, gyr, acc, mag``; call :meth:`tick` regularly.
+
+    ``mag`` NaN on a row (a lower-rate magnetometer sent no field) is written as empty cells.
 
     Not thread-safe by itself: one thread writes (the acquisition's reader thread).
     """
@@ -87,7 +88,7 @@ class RecordingWriter:
             return
         text = io.StringIO()
         np.savetxt(text, rows[:, :10], delimiter=",", fmt=_FORMAT)
-        self._pending.append(text.getvalue().replace("nan", ""))  # no field sample: empty
+        self._pending.append(blank_missing_field(text.getvalue()))
         if not self.samples:
             self.first_time = float(rows[0, 0])
         self.samples += len(rows)
