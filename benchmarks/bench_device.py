@@ -46,6 +46,7 @@ from magcal.device.protocols import (
     sensor_for_protocol,
 )
 
+BAUD = 921600  # what labs set MTis to for high rates (ptys and sockets do not enforce it)
 MIXED = [name for name in ("binary-v1", "xsens-mtdata2", "shimmer3") if name in PROTOCOL_INFO]
 
 
@@ -123,7 +124,7 @@ def units_live(count: int, rate: float, seconds: float, transport: str,
              str(folder), ",".join(protocols)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
             text=True)
         ports = json.loads(child.stdout.readline())
-        units = [Acquisition(port, protocols[k % len(protocols)], rate_hz=rate)
+        units = [Acquisition(port, protocols[k % len(protocols)], rate_hz=rate, baudrate=BAUD)
                  for k, port in enumerate(ports)]
         for acq in units:
             acq.record_identified(lambda info, f=folder: f / f"{info.get('unit_id', 'x')}.csv")

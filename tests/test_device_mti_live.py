@@ -15,6 +15,7 @@ from magcal.device import EmulatedUnit, detect
 from magcal.device.acquisition import Acquisition
 from magcal.device.emulator import ptys_available
 from magcal.device.writer import meta_path_for
+from magcal.errors import InputError
 
 PROTOCOL = "xsens-mtdata2"
 TRANSPORTS = ["pty", "socket"] if ptys_available() else ["socket"]
@@ -98,7 +99,8 @@ def test_a_silent_unit_fails_with_one_clear_message(transport):
     with acq:
         assert acq.wait(10.0)
     assert acq.failure and acq.stats.samples == 0
-    for part in (acq.port, PROTOCOL, "115200 baud", "no answer to", "Check that the MTi"):
+    for part in (acq.port, PROTOCOL, f"{acq.baudrate} baud", "no answer to",
+                 "Check that the MTi"):
         assert part in acq.failure
     assert [e.kind for e in events(acq)][-1] == "failed"
 
@@ -167,3 +169,16 @@ def test_cli_segment_count_must_match_ports(tmp_path):
                            PROTOCOL, "--segment", "pelvis", "-o", str(tmp_path)],
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "--segment" in done.stderr
+
+
+def test_a_rate_the_baud_rate_cannot_carry_is_refused_before_opening_the_port(tmp_path):
+    """400 Hz packets with a 100 Hz field need 203000 bit/s: more than 115200 baud."""
+    with pytest.raises(InputError, match="--baud 921600"):
+        Acquisition("/dev/nonexistent-port", PROTOCOL, rate_hz=400)
+    assert Acquisition("/dev/nonexistent-port", PROTOCOL, rate_hz=400, baudrate=921600)
+    assert Acquisition("/dev/nonexistent-port", PROTOCOL, rate_hz=200)  # 109000 bit/s fits
+    done = subprocess.run([*MAGCAL, "record", "--port", "/dev/nonexistent-port", "--protocol",
+                           PROTOCOL, "--rate", "400", "-o", str(tmp_path / "x.csv")],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "--baud 921600" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1

@@ -413,6 +413,8 @@ def run_emulate(args) -> int:
             print(unit.port, flush=True)
         _save_truths(units, args.truth)
         ports = " ".join(f"--port {u.port}" for u in units)
+        baud = getattr(units[0].device, "baudrate", None)
+        ports += f" --baud {baud}" if baud else ""
         target = "rec.csv" if len(units) == 1 else "recordings/"
         print(f"magcal emulate: streaming {units[0].protocol} at {units[0].rate_hz:g} Hz "
               f"({units[0].sensor.id}) over {units[0].transport}: "

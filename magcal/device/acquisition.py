@@ -221,9 +221,10 @@ class Acquisition:
         self.info = PROTOCOL_INFO[self.protocol]
         self.sensor = sensor or sensor_for_protocol(self.protocol)
         self.port = str(port)
-        self.connect_options = ConnectOptions(rate_hz=rate_hz, configure=configure)
         self.rate_hz = float(rate_hz or self.info.rate_hz or self.sensor.rate_hz)
         self.baudrate = baudrate or self.info.baudrate
+        self.connect_options = ConnectOptions(rate_hz=rate_hz, configure=configure,
+                                              baudrate=self.baudrate)
         self.failure = ""  # the message of the latest failed handshake
         if self.info.handshake:  # a pure generator: its first step checks the options now
             next(self.info.handshake(self.connect_options))
@@ -248,7 +249,8 @@ class Acquisition:
         unit. ``unit_options`` go to EmulatedUnit (``seconds``, ``garbage``, ``seed``...)."""
         from .emulator import EmulatedUnit
         unit = EmulatedUnit(protocol, rate_hz, **unit_options).start(paused=True)
-        acq = cls(unit.port, protocol, unit.sensor, rate_hz=rate_hz or unit.rate_hz)
+        acq = cls(unit.port, protocol, unit.sensor, rate_hz=rate_hz or unit.rate_hz,
+                  baudrate=getattr(unit.device, "baudrate", None))
         acq.emulator = unit
         return acq
 

@@ -35,6 +35,7 @@ class Exchange:
 class ConnectOptions:
     rate_hz: float | None = None   # requested output rate (None: the protocol's default)
     configure: bool = True         # False: just listen (a unit that is already streaming)
+    baudrate: int | None = None    # the port's baud rate (a protocol may check its data fit)
 
 
 Handshake = Generator[Exchange, bytes, dict[str, str]]

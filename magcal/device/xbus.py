@@ -54,6 +54,8 @@ TICKS_PER_S = 10_000   # SampleTimeFine
 DEFAULT_RATE_HZ = 100.0
 MAX_MAG_RATE_HZ = 100.0
 BASE_RATE_HZ = 400     # MTi 600/100 series: output rates divide 400 Hz (field: 100 Hz)
+PACKET_BYTES = 4 + 5 + 7 + 2 * 15 + 1  # an MTData2 packet as configured, without the field
+FIELD_BYTES = 15                       # the MagneticField item
 _VECTORS = {ACCELERATION: 4, RATE_OF_TURN: 1, MAGNETIC_FIELD: 7}  # row column of x
 _FLOAT_FORMATS = {0x0: ">3f", 0x3: ">3d"}   # XDI precision nibble: float32, float64
 _XDI_ITEM = struct.Struct(">HB")
@@ -246,6 +248,17 @@ def output_rates(rate_hz: float | None) -> tuple[int, int]:
     return rate, mag
 
 
+def check_bandwidth(rate_hz: int, mag_rate_hz: int, baudrate: int | None) -> None:
+    """InputError when the configured packets cannot pass at ``baudrate`` (8N1: 10 bits per
+    byte): 47 bytes per packet (header, PacketCounter, SampleTimeFine, Acceleration,
+    RateOfTurn, checksum) and 15 more with MagneticField."""
+    need = 10 * (rate_hz * PACKET_BYTES + mag_rate_hz * FIELD_BYTES)
+    if baudrate and need > baudrate:
+        raise InputError(f"--rate {rate_hz:g} Hz needs {need} bit/s, more than {baudrate} baud "
+                         "carry: use --baud 921600 (set the MTi to it in MT Manager, Device "
+                         "Settings) or a lower --rate")
+
+
 def output_configuration(rate_hz: int, mag_rate_hz: int) -> bytes:
     """SetOutputConfiguration data: ``{XDI u16, output frequency u16}`` pairs."""
     pairs = [(PACKET_COUNTER, EVERY_PACKET), (SAMPLE_TIME_FINE, EVERY_PACKET),
@@ -281,6 +294,7 @@ def handshake(options: ConnectOptions) -> Handshake:
     """Configure the unit (or listen to it): see the module docstring. Returns the metadata."""
     rate, mag_rate = output_rates(options.rate_hz)
     if options.configure:
+        check_bandwidth(rate, mag_rate, options.baudrate)
         config = yield Exchange(message(GO_TO_CONFIG), expect_reply(GO_TO_CONFIG + 1,
                                 "GoToConfig"), what="GoToConfig", required=False)
         if config:
@@ -333,13 +347,15 @@ class MtiDevice:
     (rates must divide 400 Hz, field 100 Hz; else Error 0x21) and GoToMeasurement with the
     MID + 1 acknowledgements; in measurement mode only GoToConfig, ReqDID and ReqProductCode
     (anything else: Error 0x04). ``answers=False``: a unit whose receive line is not connected
-    (it streams and never answers). The DeviceID is drawn from ``seed``.
+    (it streams and never answers). The DeviceID is drawn from ``seed``. ``baudrate`` is the
+    one it is set to (921600, as for 400 Hz; a pty or socket does not enforce it).
     """
 
     def __init__(self, rate_hz: float | None = None, seed: int = 0, *, streaming: bool = True,
                  answers: bool = True, product_code: str = "MTi-630-8A1G6",
-                 first_counter: int = 0, first_ticks: int = 0):
+                 first_counter: int = 0, first_ticks: int = 0, baudrate: int = 921600):
         self.rate_hz, self.mag_rate_hz = (float(r) for r in output_rates(rate_hz))
+        self.baudrate = baudrate
         self.device_id = 0x03880000 + (seed & 0xFFFF)
         self.product_code = product_code
         self.streaming, self.answers = streaming, answers
