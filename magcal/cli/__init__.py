@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "apply": ("core", "apply a profile: calibrated body-frame field"),
     "demo": ("core", "the whole pipeline on simulated data (paper's Tables)"),
     "ports": ("device", "list serial ports"),
+    "detect": ("device", "which unit is on a port (listens, then tries the handshakes there)"),
     "record": ("device", "record from a sensor unit to a recording CSV"),
     "emulate": ("device", "simulated sensor units on pseudo-terminals (or loopback sockets)"),
     "posture": ("posture", "estimate orientation (VQF fusion, or gyro integration only)"),

@@ -42,6 +42,13 @@ def register(commands) -> None:
     ports = commands.add_parser("ports", help="list serial ports")
     ports.set_defaults(run=run_ports)
 
+    detect = commands.add_parser("detect", help="which unit is on a port (listens, then tries "
+                                 "the handshakes there)")
+    detect.add_argument("port", help="device path or pyserial URL")
+    detect.add_argument("--baud", type=int, help="baud rate (default: each protocol's)")
+    detect.add_argument("--timeout", type=float, default=3.0, help="seconds (default 3)")
+    detect.set_defaults(run=run_detect)
+
     record = commands.add_parser("record", help="record from a sensor unit to a recording CSV")
     record.add_argument("--port", required=True, action="append",
                         help="device path or pyserial URL; repeat it to record several units "
@@ -128,6 +135,17 @@ def run_ports(args) -> int:
         print("no serial ports found")
     print(VIRTUAL_PORTS_NOTE)
     return 0
+
+
+def run_detect(args) -> int:
+    """One line: the protocol and what the unit said; exit 1 when nothing was recognised."""
+    from ..device.detect import detect
+    found = detect(args.port, baudrate=args.baud, timeout_s=args.timeout)
+    print(found.message)
+    if found.protocol:
+        print(f"record it with: magcal record --port {args.port} --protocol {found.protocol}"
+              + (f" --baud {args.baud}" if args.baud else "") + " --seconds 60 -o rec.csv")
+    return 0 if found.protocol else 1
 
 
 def run_record(args) -> int:
