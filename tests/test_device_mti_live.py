@@ -182,3 +182,23 @@ def test_a_rate_the_baud_rate_cannot_carry_is_refused_before_opening_the_port(tm
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "--baud 921600" in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_cli_several_units_one_silent_the_others_recorded(tmp_path):
+    good = EmulatedUnit(PROTOCOL, 100, seconds=30, seed=5, transport="socket",
+                        device_options={"streaming": False}).start()
+    silent = EmulatedUnit(PROTOCOL, 100, seconds=30, seed=6, transport="socket",
+                          device_options={"answers": False, "streaming": False}).start()
+    try:
+        done = subprocess.run([*MAGCAL, "record", "--port", good.port, "--port", silent.port,
+                               "--protocol", PROTOCOL, "--segment", "pelvis", "--segment",
+                               "torso", "--seconds", "4", "-o", str(tmp_path)],
+                              capture_output=True, text=True, timeout=60)
+    finally:
+        good.stop()
+        silent.stop()
+    assert done.returncode == 1, done.stderr
+    assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["03880005.csv"]
+    meta, rows = read_rows(tmp_path / "03880005.csv")
+    assert meta["segment"] == "pelvis" and len(rows) > 100
+    assert "no answer to" in done.stderr and silent.port in done.stderr
