@@ -202,3 +202,12 @@ def test_cli_several_units_one_silent_the_others_recorded(tmp_path):
     meta, rows = read_rows(tmp_path / "03880005.csv")
     assert meta["segment"] == "pelvis" and len(rows) > 100
     assert "no answer to" in done.stderr and silent.port in done.stderr
+
+
+def test_a_refused_configuration_fails_with_the_units_reason():
+    acq = Acquisition.simulated(PROTOCOL, 400, seconds=5.0, device_options={
+        "max_rate_hz": 100, "streaming": False})
+    with acq:
+        assert acq.wait(10.0)
+    assert "refused SetOutputConfiguration" in acq.failure and "--rate 100" in acq.failure
+    assert acq.port in acq.failure and acq.stats.samples == 0

@@ -59,7 +59,7 @@ import numpy as np
 import serial
 from serial.urlhandler import protocol_socket
 
-from ..errors import DeviceError, InputError
+from ..errors import InputError
 from ..recording import Recording
 from ..sensors import SensorDescription
 from ..serialise import utc_now
@@ -444,16 +444,13 @@ class Acquisition:
             self._ingest(rest, time.monotonic())
 
     def _failure_message(self, exc: InputError) -> str:
-        if not isinstance(exc, DeviceError):
-            return f"{self.info.label} on {self.port}: {exc}"
-        if isinstance(exc, HandshakeError):
-            heard = (f"{exc.received} bytes came that were not an answer: the baud rate or "
-                     "the protocol may be wrong" if exc.received else "nothing came back")
-            what = f"no answer to {exc.what}"
-        else:
-            heard, what = "", str(exc).rstrip(".")
-        return (f"{self.info.label} on {self.port} ({self.protocol}, {self.baudrate} baud): "
-                f"{what}" + (f"; {heard}" if heard else "") + f". Check {self.info.check}.")
+        """One line: where, what happened, what to check (a refusal names its own remedy)."""
+        where = f"{self.info.label} on {self.port} ({self.protocol}, {self.baudrate} baud)"
+        if not isinstance(exc, HandshakeError):
+            return f"{where}: {exc}"
+        heard = (f"{exc.received} bytes came that were not an answer: the baud rate or the "
+                 "protocol may be wrong" if exc.received else "nothing came back")
+        return f"{where}: no answer to {exc.what}; {heard}. Check {self.info.check}."
 
     def _say_farewell(self) -> None:
         """Tell the unit we are going (e.g. stop streaming); it may already be gone."""

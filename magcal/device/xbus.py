@@ -276,7 +276,9 @@ def expect_reply(mid: int, what: str):
             if found == ERROR:
                 code = data[0] if data else -1
                 raise DeviceError(f"the MTi refused {what}: error 0x{code:02X} "
-                                  f"({ERROR_CODES.get(code, 'unknown error')})")
+                                  f"({ERROR_CODES.get(code, 'unknown error')}); a unit of "
+                                  "another series may not output this rate: try --rate 100, "
+                                  "or check its settings in MT Manager")
         return None
     return expect
 
@@ -348,14 +350,16 @@ class MtiDevice:
     MID + 1 acknowledgements; in measurement mode only GoToConfig, ReqDID and ReqProductCode
     (anything else: Error 0x04). ``answers=False``: a unit whose receive line is not connected
     (it streams and never answers). The DeviceID is drawn from ``seed``. ``baudrate`` is the
-    one it is set to (921600, as for 400 Hz; a pty or socket does not enforce it).
+    one it is set to (921600, as for 400 Hz; a pty or socket does not enforce it);
+    ``max_rate_hz`` the highest output rate it accepts (a lower one: a unit of another series).
     """
 
     def __init__(self, rate_hz: float | None = None, seed: int = 0, *, streaming: bool = True,
                  answers: bool = True, product_code: str = "MTi-630-8A1G6",
-                 first_counter: int = 0, first_ticks: int = 0, baudrate: int = 921600):
+                 first_counter: int = 0, first_ticks: int = 0, baudrate: int = 921600,
+                 max_rate_hz: int = BASE_RATE_HZ):
         self.rate_hz, self.mag_rate_hz = (float(r) for r in output_rates(rate_hz))
-        self.baudrate = baudrate
+        self.baudrate, self.max_rate_hz = baudrate, max_rate_hz
         self.device_id = 0x03880000 + (seed & 0xFFFF)
         self.product_code = product_code
         self.streaming, self.answers = streaming, answers
@@ -395,6 +399,7 @@ class MtiDevice:
         pairs = dict(struct.iter_unpack(">HH", data)) if len(data) % 4 == 0 else {}
         rate, mag = pairs.get(ACCELERATION), pairs.get(MAGNETIC_FIELD)
         if not (rate and rate == pairs.get(RATE_OF_TURN) and BASE_RATE_HZ % rate == 0
+                and rate <= self.max_rate_hz
                 and (mag is None or (mag <= MAX_MAG_RATE_HZ and rate % mag == 0))):
             return message(ERROR, bytes([0x21]))
         self.rate_hz, self.mag_rate_hz = float(rate), float(mag or 0)
