@@ -211,3 +211,16 @@ def test_a_refused_configuration_fails_with_the_units_reason():
         assert acq.wait(10.0)
     assert "refused SetOutputConfiguration" in acq.failure and "--rate 100" in acq.failure
     assert acq.port in acq.failure and acq.stats.samples == 0
+
+
+def test_cli_detect_names_the_unit_and_the_record_command():
+    with EmulatedUnit(PROTOCOL, 100, seconds=20, seed=8, transport="socket") as unit:
+        done = subprocess.run([*MAGCAL, "detect", unit.port], capture_output=True, text=True,
+                              timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert "03880008" in done.stdout and f"--protocol {PROTOCOL}" in done.stdout
+    with EmulatedUnit(PROTOCOL, 100, seconds=20, transport="socket", device_options={
+            "answers": False, "streaming": False}) as unit:
+        done = subprocess.run([*MAGCAL, "detect", unit.port, "--timeout", "2"],
+                              capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1 and "nothing recognisable" in done.stdout

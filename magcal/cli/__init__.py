@@ -33,7 +33,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "emulate": ("device", "simulated sensor units on pseudo-terminals (or loopback sockets)"),
     "posture": ("posture", "estimate orientation (VQF fusion, or gyro integration only)"),
     "validate": ("posture", "the paper's Table 2: heading and inclination RMSE per calibration"),
-    "import": ("lab", "vendor exports (Xsens MT Manager, delimited text) to recordings"),
+    "import": ("lab", "vendor exports (Xsens MT Manager, APDM, delimited text) to recordings"),
 }
 COMPILE_NOTICE = ("magcal: compiling the filter kernels once (numba, some seconds); later runs "
                   "load them from the cache")
