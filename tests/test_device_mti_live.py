@@ -78,6 +78,7 @@ def test_a_unit_already_streaming_that_does_not_answer_is_recorded_as_it_streams
     assert acq.stats.samples > 50 and acq.stats.dropped == 0 and not acq.failure
     info = acq.device_info
     assert info["configured"].startswith("no") and "unit_id" not in info
+    assert (info["rate_hz"], info["mag_rate_hz"]) == ("100", "100")  # told from the stream
     messages = [e.message for e in events(acq)]
     assert any("GoToConfig no answer" in m for m in messages)
 
@@ -224,3 +225,15 @@ def test_cli_detect_names_the_unit_and_the_record_command():
         done = subprocess.run([*MAGCAL, "detect", unit.port, "--timeout", "2"],
                               capture_output=True, text=True, timeout=60)
     assert done.returncode == 1 and "nothing recognisable" in done.stdout
+
+
+def test_cli_record_listen_keeps_the_units_own_rates(tmp_path):
+    with EmulatedUnit(PROTOCOL, 400, seconds=30, seed=4, transport="socket") as unit:
+        done = subprocess.run([*MAGCAL, "record", "--port", unit.port, "--protocol", PROTOCOL,
+                               "--listen", "--seconds", "3", "-o", str(tmp_path / "l.csv")],
+                              capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert unit.stats.replies == 0  # nothing was asked
+    meta, rows = read_rows(tmp_path / "l.csv")
+    assert (meta["rate_hz"], meta["mag_rate_hz"]) == ("400", "100")
+    assert meta["configured"].startswith("no") and np.isnan(rows[:, 7:]).any()

@@ -93,6 +93,13 @@ def decode(data: bytes, chunk: int | None = None):
     return np.vstack(rows), decoder
 
 
+def stamped(payload: bytes, counter: int, ticks: int) -> bytes:
+    """A golden packet with its PacketCounter and SampleTimeFine (its first 12 bytes) set."""
+    stamps = bytes.fromhex("10 20 02") + struct.pack(">H", counter) + \
+        bytes.fromhex("10 60 04") + struct.pack(">I", ticks)
+    return xbus_frame(0x36, stamps + payload[12:])
+
+
 def row_of(values: dict) -> np.ndarray:
     return np.array([*values["gyr"], *values["acc"], *values.get("mag", [np.nan] * 3)])
 
@@ -146,12 +153,8 @@ def test_a_packet_without_magnetic_field_is_a_row_with_nan_field():
 
 def test_a_packet_without_inertial_data_gives_no_row_and_no_gap():
     """Example 6 carries no Acceleration/RateOfTurn; its counter still counts."""
-    def with_counter(payload: bytes, counter: int, ticks: int) -> bytes:
-        stamps = bytes.fromhex("10 20 02") + struct.pack(">H", counter) + \
-            bytes.fromhex("10 60 04") + struct.pack(">I", ticks)
-        return xbus_frame(0x36, stamps + payload[12:])  # the stamps are the first 12 bytes
-    data = (with_counter(GOLDEN_1, 100, 1000) + with_counter(GOLDEN_6, 101, 1025)
-            + with_counter(GOLDEN_1, 102, 1050))
+    data = (stamped(GOLDEN_1, 100, 1000) + stamped(GOLDEN_6, 101, 1025)
+            + stamped(GOLDEN_1, 102, 1050))
     rows, decoder = decode(data)
     assert len(rows) == 2 and decoder.stats.dropped == 0 and decoder.stats.ignored == 1
     np.testing.assert_allclose(rows[:, 0], [0.0, 0.005], atol=1e-12)
@@ -184,14 +187,22 @@ def test_counter_and_time_wrap_around():
     """PacketCounter wraps at 65536, SampleTimeFine at 2^32 (both unsigned, big-endian)."""
     counters = [65533, 65534, 65535, 0, 2]            # one missing across the wrap
     ticks = [(2**32 - 75 + 25 * k) % 2**32 for k in (0, 1, 2, 3, 5)]
-    data = b""
-    for counter, tick in zip(counters, ticks, strict=True):
-        stamps = bytes.fromhex("10 20 02") + struct.pack(">H", counter) + \
-            bytes.fromhex("10 60 04") + struct.pack(">I", tick)
-        data += xbus_frame(0x36, stamps + GOLDEN_1[12:])
+    data = b"".join(stamped(GOLDEN_1, c, t) for c, t in zip(counters, ticks, strict=True))
     rows, decoder = decode(data, chunk=3)
     assert len(rows) == 5 and decoder.stats.dropped == 1
     np.testing.assert_allclose(rows[:, 0], np.array([0, 1, 2, 3, 5]) * 25 / 10_000, atol=1e-12)
+
+
+def test_the_decoder_tells_the_rates_of_a_unit_it_did_not_configure():
+    """400 Hz packets (25 ticks apart), MagneticField in every fourth (Example 1 with it,
+    Example 3 without), one packet lost on the way."""
+    data = b"".join(stamped(GOLDEN_1 if k % 4 == 0 else GOLDEN_3, 7 + k, 5000 + 25 * k)
+                    for k in range(30) if k != 9)
+    rows, decoder = decode(data, chunk=50)
+    assert len(rows) == 29 and decoder.stats.dropped == 1
+    assert decoder.device_info == {"rate_hz": "400", "mag_rate_hz": "100"}
+    np.testing.assert_array_equal(np.isfinite(rows[:, 7:]).all(1),
+                                  [k % 4 == 0 for k in range(30) if k != 9])
 
 
 def test_repeated_packet_is_malformed():

@@ -78,6 +78,7 @@ STALL_S = 0.5
 BUFFER_COLUMNS = 11  # time_s, gyr(3), acc(3), mag(3), arrival
 IDENTIFY_WAIT_S = 1.2  # over twice the emulator's identification interval (0.5 s)
 MAX_CHUNK = 65536
+_SAID_IN_STREAM = ("unit_id", "model", "rate_hz", "mag_rate_hz")  # header keys a unit may say
 
 
 @dataclass(frozen=True)
@@ -350,11 +351,11 @@ class Acquisition:
     def recording_meta(self) -> dict[str, object]:
         time_base = ("device clock" if self._decoder.has_device_time else
                      f"sample index / nominal rate, re-anchored after stalls over {STALL_S} s")
-        unit = {"unit_id": self._decoder.device_info["unit_id"]} \
-            if "unit_id" in self._decoder.device_info else {}
-        return {**unit, "port": self.port, "protocol": self.protocol, "sensor": self.sensor.id,
+        said = {k: v for k, v in self._decoder.device_info.items() if k in _SAID_IN_STREAM}
+        return {**({"unit_id": said.pop("unit_id")} if "unit_id" in said else {}),
+                "port": self.port, "protocol": self.protocol, "sensor": self.sensor.id,
                 "model": self.sensor.model, "mag_unit": self.sensor.mag_unit,
-                "rate_hz": self.rate_hz, "time_base": time_base, **self._unit_meta}
+                "rate_hz": self.rate_hz, "time_base": time_base, **said, **self._unit_meta}
 
     # -- state ------------------------------------------------------------------------------
     @property

@@ -53,6 +53,7 @@ EVERY_PACKET = 0xFFFF  # output frequency of counters/time stamps: with every pa
 TICKS_PER_S = 10_000   # SampleTimeFine
 DEFAULT_RATE_HZ = 100.0
 MAX_MAG_RATE_HZ = 100.0
+RATE_PACKETS = 16      # the decoder tells the rates from the first packets
 BASE_RATE_HZ = 400     # MTi 600/100 series: output rates divide 400 Hz (field: 100 Hz)
 PACKET_BYTES = 4 + 5 + 7 + 2 * 15 + 1  # an MTData2 packet as configured, without the field
 FIELD_BYTES = 15                       # the MagneticField item
@@ -125,6 +126,7 @@ class XbusDecoder(Decoder):
         self._last_counter: int | None = None
         self._last_ticks: int | None = None
         self._elapsed_ticks = 0
+        self._first_packets: list[tuple[int, bool]] = []  # (elapsed ticks, has field)
 
     def _decode(self) -> list[tuple]:
         buf, stats, rows, pos = self._buf, self.stats, [], 0
@@ -178,11 +180,25 @@ class XbusDecoder(Decoder):
         if not {ACCELERATION, RATE_OF_TURN} <= items.keys():
             self.stats.ignored += 1
             return None
+        if len(self._first_packets) < RATE_PACKETS:
+            self._learn_rates(MAGNETIC_FIELD in items)
         row = [self._elapsed_ticks / TICKS_PER_S] + [math.nan] * 9
         for xdi, column in _VECTORS.items():
             if xdi in items:
                 row[column:column + 3] = items[xdi]
         return tuple(row)
+
+    def _learn_rates(self, has_field: bool) -> None:
+        """``rate_hz`` and ``mag_rate_hz`` in :attr:`device_info` from the first packets'
+        SampleTimeFine (what a unit recorded as it streams, unconfigured, says of itself)."""
+        self._first_packets.append((self._elapsed_ticks, has_field))
+        if len(self._first_packets) < RATE_PACKETS:
+            return
+        ticks = np.array([t for t, _ in self._first_packets])
+        field = ticks[[f for _, f in self._first_packets]]
+        rates = [("rate_hz", ticks)] + ([("mag_rate_hz", field)] if len(field) > 1 else [])
+        self._add_info([(key.encode(), f"{TICKS_PER_S / np.median(np.diff(t)):.4g}".encode())
+                        for key, t in rates])
 
     def _advance(self, counter: int | None, ticks: int) -> bool:
         """Count a PacketCounter gap and unwrap SampleTimeFine; False for a repeated packet."""
