@@ -434,7 +434,7 @@ def run_emulate(args) -> int:
         baud = getattr(units[0].device, "baudrate", None)
         ports += f" --baud {baud}" if baud else ""
         target = "rec.csv" if len(units) == 1 else "recordings/"
-        print(f"magcal emulate: streaming {units[0].protocol} at {units[0].rate_hz:g} Hz "
+        print(f"magcal emulate: serving {units[0].protocol} at {units[0].rate_hz:g} Hz "
               f"({units[0].sensor.id}) over {units[0].transport}: "
               + ", ".join(f"{u.unit_id or 'unit'} on {u.port}" for u in units)
               + f"; record with\n  magcal record {ports} --protocol {units[0].protocol} "
