@@ -38,6 +38,7 @@ import numpy as np
 
 from magcal.device.acquisition import Acquisition
 from magcal.device.emulator import EmulatedUnit, SampleSource, ptys_available
+from magcal.device.handshake import ConnectOptions, run_handshake
 from magcal.device.protocols import (
     PROTOCOL_INFO,
     PROTOCOLS,
@@ -64,25 +65,39 @@ def stream_over_pty(protocol: str, rate: float, seconds: float, **faults) -> dic
     return result
 
 
-def wire_frames(protocol: str, sensor, n: int) -> list[bytes]:
-    """``n`` simulated samples as the protocol's unit sends them (its encoder, or its device
-    model at its default rate)."""
-    device = PROTOCOL_INFO[protocol].device
-    if device:
-        unit = device()
-        return unit.frames(*SampleSource(sensor, unit.rate_hz).take(n))
-    return make_encoder(protocol, sensor).encode(*SampleSource(sensor, 1000.0).take(n))
+def wire_bytes(protocol: str, sensor, n: int) -> bytes:
+    """``n`` simulated samples as the protocol's unit sends them: its encoder's frames, or
+    what its device model answers to the protocol's handshake (run in memory) followed by
+    its data packets at its default rate."""
+    info = PROTOCOL_INFO[protocol]
+    if not info.device:
+        frames = make_encoder(protocol, sensor).encode(*SampleSource(sensor, 1000.0).take(n))
+        return b"".join(frames)
+    unit, heard, inbox = info.device(), bytearray(), bytearray()
+
+    def write(data: bytes) -> None:
+        reply = unit.receive(data)
+        heard.extend(reply)
+        inbox.extend(reply)
+
+    def read() -> bytes:
+        out = bytes(inbox)
+        inbox.clear()
+        return out
+    run_handshake(info.handshake(ConnectOptions()), write, read)
+    return bytes(heard) + b"".join(unit.frames(*SampleSource(sensor, unit.rate_hz).take(n)))
 
 
 def decoder_throughput(protocol: str, n: int = 100_000, chunk: int = 4096) -> float:
     sensor = sensor_for_protocol(protocol)
-    data = b"".join(wire_frames(protocol, sensor, n))
+    data = wire_bytes(protocol, sensor, n)
     decoder = make_decoder(protocol, sensor)
     start = time.process_time()
     decoded = sum(len(decoder.feed(data[i:i + chunk])) for i in range(0, len(data), chunk))
     elapsed = time.process_time() - start
-    assert decoded == n, f"{protocol}: decoded {decoded} of {n}"
-    return n / elapsed
+    # A decoder may hold its last packet until the next one confirms it (shimmer3).
+    assert n - 1 <= decoded <= n, f"{protocol}: decoded {decoded} of {n}"
+    return decoded / elapsed
 
 
 def serve_units(count: int, rate: float, seconds: float, transport: str, folder: Path,
