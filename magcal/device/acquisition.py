@@ -408,8 +408,7 @@ class Acquisition:
         except (serial.SerialException, OSError) as exc:
             cause = str(exc) or type(exc).__name__
         finally:
-            with self._lock:
-                self._decoder.finish()
+            self._ingest(None, time.monotonic())
             self._serial.close()
             ended = f"disconnected: {cause}" if cause else "stopped"
             self._close_writer(ended)
@@ -463,9 +462,12 @@ class Acquisition:
             except (serial.SerialException, OSError):
                 pass
 
-    def _ingest(self, data: bytes, arrival: float) -> None:
+    def _ingest(self, data: bytes | None, arrival: float) -> None:
+        """Decode ``data`` (None: the stream has ended, take what the decoder still held:
+        ``finish()`` may return the rows of packets only the end of the stream confirms)."""
         with self._lock:
-            rows = self._decoder.feed(data)
+            rows = self._decoder.feed(data) if data is not None else self._decoder.finish()
+            rows = np.empty((0, 10)) if rows is None else rows
             if len(rows):
                 self._accept_rows(rows, arrival)
             busy = time.monotonic() - arrival

@@ -135,8 +135,9 @@ class Decoder:
         table[:, 1:] *= self._scale
         return table
 
-    def finish(self) -> None:
-        """The stream has ended: count an unfinished frame as truncated."""
+    def finish(self) -> np.ndarray | None:
+        """The stream has ended: count an unfinished frame as truncated. A decoder that holds
+        packets until the next one confirms them returns their rows here."""
         if self._buf.strip(b"\r\n"):
             self.stats.truncated += 1
             self.stats.skipped_bytes += len(self._buf)
