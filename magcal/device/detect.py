@@ -3,7 +3,8 @@
 :func:`detect` opens the one port it is given (never another), listens first (a unit that
 already streams is found without writing a byte to it), then runs each protocol's ``probe``
 (an identifying handshake that leaves the unit's configuration alone; the protocol's handshake
-where it has none, followed by its farewell). The result names the protocol and what the unit
+where it has none, followed by its farewell), those marked ``probe_last`` last (the MTi's
+framed commands hold bytes that a unit of single-byte commands, the Shimmer3, could obey). The result names the protocol and what the unit
 said about itself, with one line for people.
 """
 
@@ -42,7 +43,7 @@ def detect(port: str, *, baudrate: int | None = None, timeout_s: float = 3.0) ->
                 if PROTOCOL_INFO[name].probe:  # e.g. an MTi streaming: ask for its id too
                     said = {**said, **(_probe(link, name) or {})}
                 return _found(port, baud, name, said)
-            for name, info in PROTOCOL_INFO.items():
+            for name, info in sorted(PROTOCOL_INFO.items(), key=lambda item: item[1].probe_last):
                 if info.handshake and (baudrate or info.baudrate) == baud \
                         and time.monotonic() < deadline:
                     said = _probe(link, name)

@@ -444,6 +444,8 @@ class ProtocolInfo:
     handshake: Callable | None = None   # handshake(ConnectOptions) -> Exchange generator
     farewell: Callable[[], bytes] | None = None
     probe: Callable | None = None       # probe() -> Exchange generator: identify, change nothing
+    probe_last: bool = False            # detect() probes it after the others: its commands
+    # hold bytes that units of single-byte commands could take for their own
     device: type | None = None          # the emulator's device model
     baudrate: int = 115200              # the unit's default
     rate_hz: float | None = None        # default output rate (None: the sensor description's)
@@ -475,7 +477,8 @@ PROTOCOL_INFO: dict[str, ProtocolInfo] = {
     "csv": ProtocolInfo("CSV text lines", CsvDecoder, encoder=CsvEncoder),
     "xsens-mtdata2": ProtocolInfo(
         "Xsens / Movella MTi (Xbus, MTData2)", xbus.XbusDecoder, handshake=xbus.handshake,
-        farewell=xbus.farewell, probe=xbus.probe, device=xbus.MtiDevice, baudrate=115200,
+        farewell=xbus.farewell, probe=xbus.probe, probe_last=True, device=xbus.MtiDevice,
+        baudrate=115200,
         rate_hz=xbus.DEFAULT_RATE_HZ,
         check="that the MTi is powered and on this port, that its baud rate is the one given "
               "(--baud; 115200 by default, 921600 is common) and that no other program (MT "
