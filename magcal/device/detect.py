@@ -4,8 +4,8 @@
 already streams is found without writing a byte to it), then runs each protocol's ``probe``
 (an identifying handshake that leaves the unit's configuration alone; the protocol's handshake
 where it has none, followed by its farewell), those marked ``probe_last`` last (the MTi's
-framed commands hold bytes that a unit of single-byte commands, the Shimmer3, could obey). The result names the protocol and what the unit
-said about itself, with one line for people.
+framed commands hold bytes that a unit of single-byte commands, the Shimmer3, could obey).
+The result names the protocol and what the unit said about itself, with one line for people.
 """
 
 from __future__ import annotations
