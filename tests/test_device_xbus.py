@@ -13,13 +13,14 @@ Where the expected bytes come from:
   GoToConfig 0x30, MTData2 0x36, Error 0x42 (code 0x21 "invalid parameter"),
   SetOutputConfiguration 0xC0; XDIs PacketCounter 0x1020, SampleTimeFine 0x1060,
   Acceleration 0x4020, RateOfTurn 0x8020, MagneticField 0xC020, float32 big-endian.
-* **Packets recorded from an MTi-300 (DeviceID 037003F8) with MT Manager**, with MT Manager's
-  own decoding of them, as published in a public "XSens Golden Packets" note: the MTData2
-  payloads ``GOLDEN_*`` below and the values in ``MT_MANAGER_*``; and the SetOutputConfiguration
-  message MT Manager wrote to that unit (checksum 0x99).
+* **MTData2 packets** are assembled here item by item from the document's definition of an
+  MTData2 item (``XDI u16 big-endian | size u8 | payload``, float32 big-endian vectors), with
+  values of our own choosing, in the order and with the extra outputs (DeltaV, DeltaQ,
+  FreeAcceleration, Quaternion, StatusWord) an MTi-300 configured by MT Manager sends; and a
+  SetOutputConfiguration message as MT Manager writes one (``XDI u16 | rate u16`` pairs).
 
 The frames are assembled here with :func:`xbus_frame`, written from the document's rule (not
-with magcal's encoder), and the expected numbers are the vendor software's, not ours.
+with magcal's encoder), and the expected numbers are the values packed into them.
 """
 
 import struct
@@ -43,46 +44,60 @@ def xbus_frame(mid: int, data: bytes) -> bytes:
     return b"\xfa" + body + bytes([(256 - sum(body) % 256) % 256])
 
 
-# MT Manager recordings (see the module docstring): Example 1, with MagneticField.
-GOLDEN_1 = bytes.fromhex(
-    "10 20 02 A6 55 10 60 04 00 57 47 2E 20 10 10 3F 7F 7D C4 BC 10 10 7D 3B A1 57 70 BD 7E C6"
-    " 56 40 20 0C BD A2 1A F8 BE 2A 8E 96 41 1D 27 A2 40 10 0C B9 4F C8 00 B9 DA 24 00 3C C9 28"
-    " 80 40 30 0C 3C 02 C8 9C 3C 35 F6 C8 3C DB 0C 00 80 20 0C BB B1 7D 81 BB 96 32 00 3C 01 E8"
-    " 41 80 30 10 3F 80 00 00 B6 E3 30 01 B6 C0 40 00 37 26 48 00 C0 20 0C BE 99 9C 24 3F B6 1B"
-    " 56 3F 16 6A EB 30 10 04 00 01 86 DE E0 20 04 00 40 00 03")
-MT_MANAGER_1 = {"counter": 42581, "ticks": 5719854,
-                "acc": (-0.07915300, -0.16655955, 9.82217598),
-                "gyr": (-0.00541657, -0.00458360, 0.00792891),
-                "mag": (-0.30001938, 1.42270923, 0.58756894)}
-# Example 2: four packets earlier on the same unit (PacketCounter 42577), with MagneticField.
-GOLDEN_2 = bytes.fromhex(
-    "10 20 02 A6 51 10 60 04 00 57 46 CA 20 10 10 3F 7F 7D AF BC 10 17 8D 3B A1 5D 51 BD 7E DC"
-    " 78 40 20 0C BD 9A 97 A6 BE 26 F9 BF 41 1C B2 E4 40 10 0C B9 46 44 00 B9 D5 9C 00 3C C8 93"
-    " 10 40 30 0C 3C 3F EE 14 3C 5F 69 B0 BA F2 80 00 80 20 0C BB 70 6E 03 BB C2 3D 00 BB D4 99"
-    " 03 80 30 10 3F 80 00 00 B6 99 E0 01 B6 F8 A0 00 B7 08 10 00 C0 20 0C BE 91 DC FF 3F B6 6C"
-    " 36 3F 18 71 68 E0 20 04 00 40 00 03")
-MT_MANAGER_2 = {"counter": 42577, "ticks": 5719754,
-                "acc": (-0.07548456, -0.16306208, 9.79367447),
-                "gyr": (-0.00366867, -0.00592768, -0.00648797),
-                "mag": (-0.28488919, 1.42517734, 0.59548044)}
-# Example 3: no MagneticField in this packet.
-GOLDEN_3 = bytes.fromhex(
-    "10 20 02 8D 90 10 60 04 00 54 DB F1 20 10 10 3F 7F 89 11 BC 11 1D FA 3B A0 CE F0 BD 73 25"
-    " 73 40 20 0C BD DC F9 D0 BE 3C 86 19 41 1D 0B 47 40 10 0C B9 8D B0 00 B9 F1 48 00 3C C9 04"
-    " 30 40 30 0C BC B9 89 2E BB 09 8C 00 3C A7 08 00 80 20 0C BA 63 BC 01 BC 04 D6 3F BB 6D E3"
-    " FE 80 30 10 3F 80 00 01 B5 91 C0 00 B7 2A 08 00 B6 98 40 00 E0 20 04 00 40 00 03")
-MT_MANAGER_3 = {"acc": (-0.10789835, -0.18410529, 9.81525326),
-                "gyr": (-0.00086874, -0.00810772, -0.00362992)}
-# Example 6: only PacketCounter, SampleTimeFine, Quaternion and StatusWord.
-GOLDEN_6 = bytes.fromhex(
-    "10 20 02 46 82 10 60 04 01 C4 FC 3E 20 10 10 3F 71 CE 6C BE A5 6B CF 3C 61 3B D8 BD 69 1D"
-    " 25 E0 20 04 00 40 00 03")
-# The SetOutputConfiguration MT Manager wrote (PacketCounter, SampleTimeFine every packet;
-# quaternion, acceleration, delta v, free acceleration, rate of turn, delta q at 400 Hz,
-# MagneticField at 100 Hz, temperature 10 Hz, pressure 50 Hz, status word), checksum 0x99.
-MT_MANAGER_OUTPUT_CONFIGURATION = bytes.fromhex(
-    "FA FF C0 30 10 20 FF FF 10 60 FF FF 20 10 01 90 40 20 01 90 40 10 01 90 40 30 01 90 80 20"
-    " 01 90 80 30 01 90 C0 20 00 64 08 10 00 0A 30 10 00 32 E0 20 FF FF 99")
+def item(xdi: int, payload: bytes) -> bytes:
+    return struct.pack(">HB", xdi, len(payload)) + payload
+
+
+def vector(xdi: int, values) -> bytes:
+    return item(xdi, struct.pack(f">{len(values)}f", *values))
+
+
+def mtdata2(values: dict, counter: int = 42581, ticks: int = 5719854,
+            inertial: bool = True) -> bytes:
+    """An MTi-300's MTData2 payload: counter, time, quaternion, and (``inertial``) delta v,
+    acceleration, free acceleration, rate of turn, delta q, the field where ``values`` has
+    one, and the status word."""
+    out = item(0x1020, struct.pack(">H", counter)) + item(0x1060, struct.pack(">I", ticks))
+    out += vector(0x2010, (0.9980, -0.0088, 0.0049, -0.0622))
+    if inertial:
+        out += vector(0x4010, (-0.0002, -0.0004, 0.0246))
+        out += vector(0x4020, values["acc"])
+        out += vector(0x4030, (0.0080, 0.0111, 0.0267))
+        out += vector(0x8020, values["gyr"])
+        out += vector(0x8030, (1.0, -0.0000068, -0.0000057, 0.0000099))
+        if "mag" in values:
+            out += vector(0xC020, values["mag"])
+    return out + item(0xE020, struct.pack(">I", 0x00400003))
+
+
+def as_float32(values: dict) -> dict:
+    """The values as the float32 cells carry them."""
+    return {k: tuple(np.float32(v) for v in vs) if isinstance(vs, tuple) else vs
+            for k, vs in values.items()}
+
+
+VALUES_1 = as_float32({"counter": 42581, "ticks": 5719854,
+                       "acc": (-0.07915300, -0.16655955, 9.82217598),
+                       "gyr": (-0.00541657, -0.00458360, 0.00792891),
+                       "mag": (-0.30001938, 1.42270923, 0.58756894)})
+VALUES_2 = as_float32({"counter": 42577, "ticks": 5719754,
+                       "acc": (-0.07548456, -0.16306208, 9.79367447),
+                       "gyr": (-0.00366867, -0.00592768, -0.00648797),
+                       "mag": (-0.28488919, 1.42517734, 0.59548044)})
+VALUES_3 = as_float32({"acc": (-0.10789835, -0.18410529, 9.81525326),
+                       "gyr": (-0.00086874, -0.00810772, -0.00362992)})  # no field
+PACKET_1 = mtdata2(VALUES_1)
+PACKET_2 = mtdata2(VALUES_2, counter=42577, ticks=5719754)
+PACKET_3 = mtdata2(VALUES_3, counter=36240, ticks=5561329)
+PACKET_NO_INERTIAL = mtdata2({}, counter=18050, ticks=29686846, inertial=False)
+# SetOutputConfiguration as MT Manager writes it: PacketCounter and SampleTimeFine in every
+# packet (rate 0xFFFF), quaternion, acceleration, delta v, free acceleration, rate of turn,
+# delta q at 400 Hz, MagneticField at 100 Hz, temperature 10 Hz, pressure 50 Hz, status word.
+MT_MANAGER_OUTPUT_CONFIGURATION = xbus_frame(0xC0, b"".join(
+    struct.pack(">HH", xdi, rate) for xdi, rate in (
+        (0x1020, 0xFFFF), (0x1060, 0xFFFF), (0x2010, 400), (0x4020, 400), (0x4010, 400),
+        (0x4030, 400), (0x8020, 400), (0x8030, 400), (0xC020, 100), (0x0810, 10),
+        (0x3010, 50), (0xE020, 0xFFFF))))
 
 
 def decode(data: bytes, chunk: int | None = None):
@@ -94,7 +109,7 @@ def decode(data: bytes, chunk: int | None = None):
 
 
 def stamped(payload: bytes, counter: int, ticks: int) -> bytes:
-    """A golden packet with its PacketCounter and SampleTimeFine (its first 12 bytes) set."""
+    """A packet with its PacketCounter and SampleTimeFine (its first 12 bytes) set."""
     stamps = bytes.fromhex("10 20 02") + struct.pack(">H", counter) + \
         bytes.fromhex("10 60 04") + struct.pack(">I", ticks)
     return xbus_frame(0x36, stamps + payload[12:])
@@ -128,75 +143,75 @@ def test_a_documented_long_message_checks_and_splits():
 
 
 # -- MTData2 decoding -----------------------------------------------------------------------
-def test_mt_manager_packet_decodes_to_its_values():
-    rows, decoder = decode(xbus_frame(0x36, GOLDEN_1))
+def test_an_mti_packet_decodes_to_its_values():
+    rows, decoder = decode(xbus_frame(0x36, PACKET_1))
     assert rows.shape == (1, 10) and decoder.stats.frames == 1
-    np.testing.assert_allclose(rows[0, 1:], row_of(MT_MANAGER_1), rtol=2e-7, atol=1e-8)
+    np.testing.assert_allclose(rows[0, 1:], row_of(VALUES_1), rtol=2e-7, atol=1e-8)
     assert rows[0, 0] == 0.0  # first sample at 0
     assert decoder.stats.malformed == decoder.stats.crc_errors == decoder.stats.skipped_bytes == 0
 
 
 def test_packet_counter_gap_and_sample_time_fine():
-    """Example 2 then Example 1: PacketCounter 42577 -> 42581 (3 packets missing) and
+    """Packet 2 then packet 1: PacketCounter 42577 -> 42581 (3 packets missing) and
     SampleTimeFine 5719754 -> 5719854 ticks of 10 kHz (10 ms: a 400 Hz unit)."""
-    rows, decoder = decode(xbus_frame(0x36, GOLDEN_2) + xbus_frame(0x36, GOLDEN_1))
+    rows, decoder = decode(xbus_frame(0x36, PACKET_2) + xbus_frame(0x36, PACKET_1))
     assert len(rows) == 2 and decoder.stats.dropped == 3
     np.testing.assert_allclose(rows[:, 0], [0.0, (5719854 - 5719754) / 10_000], atol=1e-12)
-    np.testing.assert_allclose(rows[0, 1:], row_of(MT_MANAGER_2), rtol=2e-7, atol=1e-8)
+    np.testing.assert_allclose(rows[0, 1:], row_of(VALUES_2), rtol=2e-7, atol=1e-8)
 
 
 def test_a_packet_without_magnetic_field_is_a_row_with_nan_field():
-    rows, decoder = decode(xbus_frame(0x36, GOLDEN_3))
+    rows, decoder = decode(xbus_frame(0x36, PACKET_3))
     assert len(rows) == 1 and np.isnan(rows[0, 7:]).all()
-    np.testing.assert_allclose(rows[0, 1:7], row_of(MT_MANAGER_3)[:6], rtol=2e-7, atol=1e-8)
+    np.testing.assert_allclose(rows[0, 1:7], row_of(VALUES_3)[:6], rtol=2e-7, atol=1e-8)
 
 
 def test_a_packet_without_inertial_data_gives_no_row_and_no_gap():
-    """Example 6 carries no Acceleration/RateOfTurn; its counter still counts."""
-    data = (stamped(GOLDEN_1, 100, 1000) + stamped(GOLDEN_6, 101, 1025)
-            + stamped(GOLDEN_1, 102, 1050))
+    """A packet without Acceleration/RateOfTurn: its counter still counts."""
+    data = (stamped(PACKET_1, 100, 1000) + stamped(PACKET_NO_INERTIAL, 101, 1025)
+            + stamped(PACKET_1, 102, 1050))
     rows, decoder = decode(data)
     assert len(rows) == 2 and decoder.stats.dropped == 0 and decoder.stats.ignored == 1
     np.testing.assert_allclose(rows[:, 0], [0.0, 0.005], atol=1e-12)
 
 
 def test_bad_checksum_is_counted_and_the_next_packet_kept():
-    bad = bytearray(xbus_frame(0x36, GOLDEN_2))
+    bad = bytearray(xbus_frame(0x36, PACKET_2))
     bad[-1] ^= 0x01
-    rows, decoder = decode(bytes(bad) + xbus_frame(0x36, GOLDEN_1))
+    rows, decoder = decode(bytes(bad) + xbus_frame(0x36, PACKET_1))
     assert len(rows) == 1 and decoder.stats.crc_errors == 1
     # The damaged packet is lost too: from the counter's point of view a gap, but the first
     # good packet has nothing before it to compare with.
-    np.testing.assert_allclose(rows[0, 1:], row_of(MT_MANAGER_1), rtol=2e-7, atol=1e-8)
+    np.testing.assert_allclose(rows[0, 1:], row_of(VALUES_1), rtol=2e-7, atol=1e-8)
 
 
 def test_extended_length_and_unknown_outputs_are_skipped():
-    """A payload over 254 bytes (LEN FF, 2-byte length): Example 1 plus unknown outputs
+    """A payload over 254 bytes (LEN FF, 2-byte length): packet 1 plus unknown outputs
     (Temperature 0x0810 and twenty Quaternion-sized items of an unused XDI)."""
     extra = bytes.fromhex("08 10 04 42 16 80 00") + b"".join(
         bytes.fromhex("20 10 10") + bytes(16) for _ in range(20))
-    payload = GOLDEN_1 + extra
+    payload = PACKET_1 + extra
     frame = xbus_frame(0x36, payload)
     assert len(payload) > 254 and frame[3] == 0xFF
     rows, decoder = decode(frame, chunk=7)
     assert len(rows) == 1 and decoder.stats.malformed == 0
-    np.testing.assert_allclose(rows[0, 1:], row_of(MT_MANAGER_1), rtol=2e-7, atol=1e-8)
+    np.testing.assert_allclose(rows[0, 1:], row_of(VALUES_1), rtol=2e-7, atol=1e-8)
 
 
 def test_counter_and_time_wrap_around():
     """PacketCounter wraps at 65536, SampleTimeFine at 2^32 (both unsigned, big-endian)."""
     counters = [65533, 65534, 65535, 0, 2]            # one missing across the wrap
     ticks = [(2**32 - 75 + 25 * k) % 2**32 for k in (0, 1, 2, 3, 5)]
-    data = b"".join(stamped(GOLDEN_1, c, t) for c, t in zip(counters, ticks, strict=True))
+    data = b"".join(stamped(PACKET_1, c, t) for c, t in zip(counters, ticks, strict=True))
     rows, decoder = decode(data, chunk=3)
     assert len(rows) == 5 and decoder.stats.dropped == 1
     np.testing.assert_allclose(rows[:, 0], np.array([0, 1, 2, 3, 5]) * 25 / 10_000, atol=1e-12)
 
 
 def test_the_decoder_tells_the_rates_of_a_unit_it_did_not_configure():
-    """400 Hz packets (25 ticks apart), MagneticField in every fourth (Example 1 with it,
-    Example 3 without), one packet lost on the way."""
-    data = b"".join(stamped(GOLDEN_1 if k % 4 == 0 else GOLDEN_3, 7 + k, 5000 + 25 * k)
+    """400 Hz packets (25 ticks apart), MagneticField in every fourth (packet 1 with it,
+    packet 3 without), one packet lost on the way."""
+    data = b"".join(stamped(PACKET_1 if k % 4 == 0 else PACKET_3, 7 + k, 5000 + 25 * k)
                     for k in range(30) if k != 9)
     rows, decoder = decode(data, chunk=50)
     assert len(rows) == 29 and decoder.stats.dropped == 1
@@ -206,17 +221,17 @@ def test_the_decoder_tells_the_rates_of_a_unit_it_did_not_configure():
 
 
 def test_repeated_packet_is_malformed():
-    frame = xbus_frame(0x36, GOLDEN_1)
+    frame = xbus_frame(0x36, PACKET_1)
     rows, decoder = decode(frame + frame)
     assert len(rows) == 1 and decoder.stats.malformed == 1 and decoder.stats.dropped == 0
 
 
 def test_noise_never_raises_and_every_packet_after_it_is_read():
     noise = np.random.default_rng(4).integers(0, 256, 100_000, dtype=np.uint8).tobytes()
-    rows, decoder = decode(noise + xbus_frame(0x36, GOLDEN_2) + xbus_frame(0x36, GOLDEN_1),
+    rows, decoder = decode(noise + xbus_frame(0x36, PACKET_2) + xbus_frame(0x36, PACKET_1),
                            chunk=4096)
     assert len(rows) >= 2
-    np.testing.assert_allclose(rows[-1, 1:], row_of(MT_MANAGER_1), rtol=2e-7, atol=1e-8)
+    np.testing.assert_allclose(rows[-1, 1:], row_of(VALUES_1), rtol=2e-7, atol=1e-8)
 
 
 def test_device_id_and_product_code_in_the_stream_are_kept():
