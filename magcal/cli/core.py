@@ -205,7 +205,9 @@ def run_apply(args) -> int:
     rows = np.column_stack([recording.time, field])
     lines = "\n".join(",".join(f"{v:.9g}" for v in row) for row in rows)
     write_atomic(args.output, f"{header}\n{lines}\n")
-    print(f"wrote {args.output}: {len(rows)} calibrated samples")
+    missing = int(len(rows) - recording.has_field.sum())
+    print(f"wrote {args.output}: {len(rows)} calibrated samples"
+          + (f" ({missing} rows without a field sample left NaN)" if missing else ""))
     return 0
 
 
