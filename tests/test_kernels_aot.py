@@ -91,6 +91,19 @@ def test_ekf_pass_gives_what_its_source_gives(monkeypatch, short_recording, meth
         _assert_same_outputs(kernel(*args), python(*args))
 
 
+def test_ekf_pass_on_a_lower_rate_field_gives_what_its_source_gives(monkeypatch):
+    """Rows without a field sample (NaN) are propagated through, in both executions."""
+    recording = simulate(SimulationConfig(duration_s=20.0, rate_hz=200.0, mag_rate_hz=50.0),
+                         seed=3)[0]
+    kernels, calls = _recorded_calls(monkeypatch, _ekf_kernel, ["ekf_pass"],
+                                     lambda: calibrate(recording, "2"))
+    kernel, args = kernels["ekf_pass"], calls["ekf_pass"][-1]
+    assert np.isnan(args[1]).any()
+    compiled = kernel(*args)
+    assert compiled[8] == _ekf_kernel.OK
+    _assert_same_outputs(compiled, _as_python(kernel.py_func)(*args))
+
+
 def test_far_start_ekf_pass_with_the_gain_floor(monkeypatch, short_recording):
     def run():
         try:
