@@ -14,7 +14,7 @@ Tables:
    0.05 deg of 100/100 Hz (the difference of the medians);
 2. real data: BROAD trial 02 with its known distortion (285.7 Hz), its field decimated
    (every 4th field sample kept, 71.4 Hz) against the whole recording at 71.4 Hz, and the
-   original;
+   original; and the heading RMSE of VQF with one refined profile on each;
 3. posture: heading RMSE of VQF with the true calibration on the simulated validation motion
    at 400 Hz, the field at 400, 100 and 20 Hz: magcal's hold (the last field sample turned by
    the gyro, :func:`magcal.posture.hold_field`) against feeding VQF zeros where there is no
@@ -41,7 +41,7 @@ from magcal.geometry import rotation_from_wxyz, wxyz
 from magcal.posture import PostureEstimate, fuse_vqf, reference_quaternions
 from magcal.recording import load_recording
 from magcal.simulate import SCENARIOS, decimate, decimate_field, simulate
-from magcal.validation import moving_mask, score
+from magcal.validation import moving_mask, score, validation_table
 
 DATA = shared_data_dir()
 METHODS = {"ellipsoid": "ellipsoid", "method 1": "1", "method 2": "2", "refined": "refined"}
@@ -106,10 +106,16 @@ def broad_table() -> None:
                 f"{rate:.1f} Hz, field {rate / 4:.1f} Hz": decimate_field(recording, 4)}
     print(f"\nBROAD trial 02, distorted ({recording.duration:.0f} s): direction error (deg, "
           "median) against the known distortion")
-    print(f"{'recording':28}" + "".join(f"{name:>11}" for name in METHODS))
+    print(f"{'recording':28}" + "".join(f"{name:>11}" for name in METHODS)
+          + f"{'heading RMSE':>14}")
+    profile = calibrate(recording, "refined")  # one profile: the posture rows differ by input
     for label, variant in variants.items():
+        heading = validation_table(variant, {"refined": profile}).row("fusion + refined")
         print(f"{label:28}" + "".join(f"{median_error(variant, m, truth_cal):>11.3f}"
-                                      for m in METHODS.values()))
+                                      for m in METHODS.values())
+              + f"{heading.heading_rmse_deg:>10.2f} deg")
+    print("heading RMSE: VQF offline with the refined profile of the whole recording against "
+          "the motion capture (rejection off)")
 
 
 def zeros_for_missing(recording, calibration, variant: str) -> PostureEstimate:

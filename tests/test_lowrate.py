@@ -277,3 +277,18 @@ def test_the_command_line_refuses_a_partial_field_row_in_one_line(tmp_path, caps
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "line 10: magnetometer" in err[0]
     assert not (tmp_path / "p.json").exists()
+
+
+@pytest.mark.parametrize("method", ["2", "refined"])
+def test_a_field_rate_that_does_not_divide_the_inertial_rate(method):
+    """60 Hz field under 100 Hz rows (intervals of one and two rows): the same motion and
+    noise as the full-rate recording, 40 % of its field samples left out."""
+    config = SimulationConfig(duration_s=40, rate_hz=100)
+    full, truth = simulate(config, 4)
+    low, _ = simulate(replace(config, mag_rate_hz=60), 4)
+    assert low.has_field.sum() == pytest.approx(0.6 * len(low), abs=2)
+    np.testing.assert_array_equal(low.field_mag, full.mag[low.has_field])
+    truth_cal = Calibration("truth", truth.offset, truth.soft_iron, truth.alignment)
+    errors = [direction_error_summary(calibrate(r, method), truth_cal)["median_deg"]
+              for r in (full, low)]
+    assert errors[1] < errors[0] + 0.02 and errors[1] < 0.06, errors
