@@ -292,8 +292,11 @@ def add_still(recording: Recording, seconds: float, seed: int = 0) -> Recording:
     held = {}
     for name in ("gyr", "acc", "mag"):
         values = getattr(recording, name)
-        level = values[0] * (name != "gyr")  # a still gyro reads zero (plus its noise)
-        held[name] = np.vstack([level + rng.normal(0, _noise_level(values), (n, 3)), values])
+        samples = recording.field_mag if name == "mag" else values
+        level = samples[0] * (name != "gyr")  # a still gyro reads zero (plus its noise)
+        held[name] = np.vstack([level + rng.normal(0, _noise_level(samples), (n, 3)), values])
+    if not recording.has_field.all():  # the still stretch's field at the field's rate
+        held["mag"][:n][~field_rows(still_time, recording.mag_rate_hz)] = np.nan
 
     def pad(a):
         return None if a is None else np.vstack([np.repeat(a[:1], n, axis=0), a])
@@ -310,7 +313,8 @@ def add_disturbance(recording: Recording, start_s: float, length_s: float = 2.0,
     t = recording.time - recording.time[0]
     u = np.clip((t - start_s) / length_s, 0.0, 1.0)
     bump = np.where((u > 0) & (u < 1), np.sin(np.pi * u) ** 2, 0.0)
-    field_size = np.median(np.linalg.norm(recording.mag - np.median(recording.mag, axis=0), axis=1))
+    field = recording.field_mag
+    field_size = np.median(np.linalg.norm(field - np.median(field, axis=0), axis=1))
     out = recording.slice(0)
     out.mag = recording.mag + strength * field_size * bump[:, None] * np.asarray(direction)
     return out

@@ -292,3 +292,18 @@ def test_a_field_rate_that_does_not_divide_the_inertial_rate(method):
     errors = [direction_error_summary(calibrate(r, method), truth_cal)["median_deg"]
               for r in (full, low)]
     assert errors[1] < errors[0] + 0.02 and errors[1] < 0.06, errors
+
+
+def test_perturbations_keep_a_lower_rate_field():
+    from magcal.simulate import add_disturbance, add_still
+
+    recording, _ = simulate(SimulationConfig(duration_s=20, rate_hz=200, mag_rate_hz=50), 0)
+    still = add_still(recording, 5.0)
+    assert len(still) == len(recording) + 1000
+    assert still.has_field[:1000].sum() == pytest.approx(250, abs=1)
+    assert np.isfinite(still.field_mag).all() and still.mag_rate_hz == 50
+    np.testing.assert_allclose(still.field_mag[:250].mean(axis=0), recording.field_mag[0],
+                               atol=1.0)
+    disturbed = add_disturbance(recording, 5.0)
+    np.testing.assert_array_equal(disturbed.has_field, recording.has_field)
+    assert np.abs(disturbed.field_mag - recording.field_mag).max() > 20  # 0.5 field, 2 s

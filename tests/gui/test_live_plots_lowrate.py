@@ -6,8 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from magcal.calibration import calibrate
 from magcal.device import Samples
 from magcal.simulate import SimulationConfig, simulate
+from magcal_studio.unit_set.buffer import recording_of
 from magcal_studio.widgets.live_plots import LivePlots
 
 
@@ -29,14 +31,10 @@ def test_live_plots_draw_the_field_samples_only(qtbot):
 
 
 def test_the_set_windows_live_recording_keeps_field_samples():
-    from magcal_studio.unit_set.buffer import recording_of
-
     recording, _ = simulate(SimulationConfig(duration_s=20, rate_hz=400, mag_rate_hz=100), 0)
     part = recording.slice(1)  # starts on a row without a field: a plain stride misses all
     blocks = [Samples(part.time, part.gyr, part.acc, part.mag, np.zeros(len(part)))]
     live = recording_of(blocks, 50.0)
     assert live.has_field.sum() == pytest.approx(part.has_field.sum() / 2, abs=1)
     assert len(live) <= len(part) / 8 + live.has_field.sum() + 1
-    from magcal.calibration import calibrate
-
     assert calibrate(live, "1").quality["verdict"] in ("pass", "warn")
