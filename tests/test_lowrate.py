@@ -151,6 +151,7 @@ def test_each_method_on_a_lower_rate_field_is_close_to_the_full_rate_result(same
     assert abs(errors[1] - errors[0]) < CLOSE_DEG[method], errors
     quality = results[1].quality
     assert quality["samples"] == len(low) and quality["rate_hz"] == pytest.approx(200)
+    assert quality["field_samples"] == low.has_field.sum() and quality["mag_rate_hz"] == 50
     assert np.isfinite([quality["residual_rms"], quality["field_norm_spread"]]).all()
     assert quality["gaps_percent"] == pytest.approx(results[0].quality["gaps_percent"], abs=3)
     assert quality["verdict"] in ("pass", "warn")

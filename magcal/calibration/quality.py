@@ -90,6 +90,8 @@ def field_numbers(recording: Recording, calibration: Calibration) -> dict:
     m = calibration.apply(recording.field_mag)
     norm = np.linalg.norm(m, axis=1)
     return {
+        "field_samples": len(m),
+        "mag_rate_hz": recording.mag_rate_hz,
         "residual_rms": float(np.sqrt(np.mean((norm - 1.0) ** 2))),
         "field_norm_spread": float(np.std(norm) / np.mean(norm)),
         "gaps_percent": gaps_percent(m),
