@@ -21,19 +21,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
-
 from ..errors import InputError
 from ..formats import IMPORT_FORMATS
 from ..formats.importer import import_files
-from ..formats.opensense import common_time_base, sensor_columns, write_sto
+from ..formats.opensense import sensor_columns, write_take
 from ..outputs import check_writable
 from ..profile import calibration_from_profile, load_calibration, read_profile
 from ..recording import load_recording
 from .core import warn_repeated_units
-
-#: The header rate is written as DataRate when it agrees with the samples to this fraction.
-RATE_AGREEMENT = 0.01
 
 
 def register(commands) -> None:
@@ -93,14 +88,11 @@ def run_posture_opensense(args) -> int:
     check_writable(args.output)
     recordings = [load_recording(path) for path in args.recording]
     calibrations = pair_profiles(recordings, list(args.profile or []))
-    names, notes = sensor_columns(recordings)
-    series = []
-    for recording, calibration in zip(recordings, calibrations, strict=True):
-        estimate = estimate_posture(recording, calibration, args)
-        series.append((estimate.time, estimate.quat))
-    time, quats = common_time_base(series, names)
-    rate = _data_rate(recordings[0], time)
-    write_sto(args.output, time, dict(zip(names, quats, strict=True)), rate)
+    sensor_columns(recordings)  # two units on one column: refused before computing
+    estimates = [estimate_posture(recording, calibration, args)
+                 for recording, calibration in zip(recordings, calibrations, strict=True)]
+    time, names, notes = write_take(args.output, recordings, estimates)
+    estimate = estimates[-1]
     for note in notes:
         print(f"note: {note}")
     print(f"wrote {len(time)} rows x {len(names)} sensors ({', '.join(names)}) to "
@@ -211,12 +203,3 @@ def profile_for_recording(path: Path, recording) -> tuple[str, object]:
     calibration, profile = found[0]
     _usable([calibration])
     return f"{profile.name} ({calibration.method}, unit {unit} of {path.name})", calibration
-
-
-def _data_rate(recording, time) -> float:
-    measured = 1.0 / float(np.median(np.diff(time))) if len(time) > 1 else 0.0
-    try:
-        nominal = float(recording.meta.get("rate_hz", "nan"))
-    except ValueError:
-        nominal = float("nan")
-    return nominal if abs(nominal - measured) <= RATE_AGREEMENT * measured else measured
