@@ -14,7 +14,9 @@ Tables:
    0.05 deg of 100/100 Hz (the difference of the medians);
 2. real data: BROAD trial 02 with its known distortion (285.7 Hz), its field decimated
    (every 4th field sample kept, 71.4 Hz) against the whole recording at 71.4 Hz, and the
-   original; and the heading RMSE of VQF with one refined profile on each;
+   original; and the heading RMSE of VQF with one refined profile on each; the iPhone 4S
+   calibration motion and walking trial with the field every row or every 4th (heading RMSE
+   against the motion capture);
 3. posture: heading RMSE of VQF with the true calibration on the simulated validation motion
    at 400 Hz, the field at 400, 100 and 20 Hz: magcal's hold (the last field sample turned by
    the gyro, :func:`magcal.posture.hold_field`) against feeding VQF zeros where there is no
@@ -118,6 +120,23 @@ def broad_table() -> None:
           "the motion capture (rejection off)")
 
 
+def phone_table() -> None:
+    calibration_motion = load_recording(DATA / "phone_iPhone4S_calibration_d2.csv.gz")
+    trial = load_recording(DATA / "phone_iPhone4S_trial_phoning.csv.gz")
+    print("\niPhone 4S (real, 100 Hz): heading RMSE (deg) of VQF on the walking trial against "
+          "the motion capture, field every row or every 4th (25 Hz) in the calibration motion "
+          "and in the trial")
+    print(f"{'calibration / trial field':28}" + "".join(f"{name:>11}" for name in METHODS))
+    for cal_factor in (1, 4):
+        motion = decimate_field(calibration_motion, cal_factor)
+        profiles = {name: calibrate(motion, m) for name, m in METHODS.items()}
+        for trial_factor in (1, 4):
+            report = validation_table(decimate_field(trial, trial_factor), profiles)
+            label = f"{100 / cal_factor:.0f} Hz / {100 / trial_factor:.0f} Hz"
+            print(f"{label:28}" + "".join(
+                f"{report.row(f'fusion + {name}').heading_rmse_deg:>11.2f}" for name in METHODS))
+
+
 def zeros_for_missing(recording, calibration, variant: str) -> PostureEstimate:
     """VQF fed zeros on the rows without a field (the convention its real-time filter skips)."""
     mag = np.where(recording.has_field[:, None], calibration.apply(recording.mag), 0.0)
@@ -164,6 +183,7 @@ def main() -> None:
           f"every method and scenario): {'met' if met else 'NOT met'}")
     if not args.quick:
         broad_table()
+        phone_table()
     posture_table(seeds)
 
 
