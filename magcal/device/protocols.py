@@ -464,7 +464,7 @@ def make_encoder(protocol: str, sensor: SensorDescription | None = None, **optio
     return encoder(sensor, **options)
 
 
-from . import xbus  # noqa: E402  (xbus builds on Decoder above)
+from . import shimmer3, xbus  # noqa: E402  (both build on Decoder above)
 
 PROTOCOL_INFO: dict[str, ProtocolInfo] = {
     "binary-v1": ProtocolInfo("Lab unit (magcal binary frame)", BinaryV1Decoder,
@@ -479,6 +479,13 @@ PROTOCOL_INFO: dict[str, ProtocolInfo] = {
         check="that the MTi is powered and on this port, that its baud rate is the one given "
               "(--baud; 115200 by default, 921600 is common) and that no other program (MT "
               "Manager) holds the port"),
+    "shimmer3": ProtocolInfo(
+        "Shimmer3 (LogAndStream)", shimmer3.Shimmer3Decoder, handshake=shimmer3.handshake,
+        farewell=shimmer3.farewell, probe=shimmer3.probe, device=shimmer3.Shimmer3Device,
+        baudrate=115200, rate_hz=shimmer3.DEFAULT_RATE_HZ,
+        check="that the Shimmer3 is on, paired and bound to this port (rfcomm on Linux, its "
+              "outgoing COM port on Windows), runs LogAndStream and is not connected to "
+              "Consensys"),
 }
 PROTOCOLS = tuple(PROTOCOL_INFO)
 PROTOCOL_LABELS = {name: info.label for name, info in PROTOCOL_INFO.items()}
