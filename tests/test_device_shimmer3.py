@@ -13,13 +13,21 @@ command and response bytes, ``LogAndStream/main.c`` (``SendResponse``, ``I2C_con
 
 import math
 import struct
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from magcal.device import shimmer3
+from magcal.device.acquisition import Acquisition
+from magcal.device.emulator import EmulatedUnit, SampleSource, ptys_available
 from magcal.device.handshake import ConnectOptions, HandshakeError
 from magcal.errors import DeviceError, InputError
+from magcal.recording import load_recording
+from magcal.sensors import load_sensor
+
+MAGCAL = [sys.executable, "-m", "magcal"]
 
 # shimmer_bt_comms.h
 ACK, NACK = 0xFF, 0xFE
@@ -204,10 +212,10 @@ def test_repeated_magnetometer_readings_are_kept_as_sent():
 
 def test_the_packets_that_end_the_stream_are_returned_by_finish():
     # Without a checksum a packet counts once what follows it starts on the grid: the last
-    # two wait for the next bytes, and the end of the stream confirms them.
+    # one waits for the next bytes, and the end of the stream confirms it.
     decoder = shimmer3.Shimmer3Decoder()
-    assert len(decoder.feed(HEADER + b"".join(stream(5)))) == 3
-    assert len(decoder.finish()) == 2 and decoder.stats.truncated == 0
+    assert len(decoder.feed(HEADER + b"".join(stream(5)))) == 4
+    assert len(decoder.finish()) == 1 and decoder.stats.truncated == 0
     assert decoder.stats.frames == 5
 
 
@@ -375,3 +383,138 @@ def test_device_model_packets_decode_to_what_it_was_given():
     np.testing.assert_array_equal(rows[fresh, 7:10], np.rint(mag[fresh]))
     assert 0 < np.sum(~fresh) and np.all(rows[~fresh, 7:10] == rows[np.flatnonzero(~fresh) - 1,
                                                                      7:10])
+
+
+# -- end to end: the emulated unit over ptys and loopback sockets ----------------------------
+RATES = (102.4, 204.8)
+TRANSPORTS = [t for t in ("pty", "socket") if t == "socket" or ptys_available()]
+# The decoder confirms a packet by the bytes after it (no checksum): the one that ends a
+# stream is confirmed by its end, in finish(), whose rows Acquisition does not take.
+HELD_AT_END = 1
+
+
+def expected_rows(rate, seed, n, **device_options) -> np.ndarray:
+    """What the emulated unit sends, decoded without a port: the same motion through a fresh
+    device model of the same seed, configured as the handshake configures it."""
+    device = shimmer3.Shimmer3Device(rate, seed, **device_options)
+    header = device.receive(b"\x05" + struct.pack("<H", shimmer3.divider_for(rate))
+                            + b"\x08\xe0\x00\x00\x01\x13\x16\x07")
+    source = SampleSource(load_sensor("shimmer3"), device.rate_hz, seed)
+    return decode(header + b"".join(device.frames(*source.take(n))))[0]
+
+
+def recorded(acq) -> np.ndarray:
+    samples = acq.buffer.drain()
+    return np.column_stack([samples.time, samples.gyr, samples.acc, samples.mag])
+
+
+def kinds(acq) -> list[str]:
+    out = []
+    while not acq.events.empty():
+        out.append(acq.events.get_nowait())
+    return out
+
+
+@pytest.mark.parametrize("transport", TRANSPORTS)
+@pytest.mark.parametrize("rate", RATES)
+def test_every_packet_arrives_exactly_at_the_configured_rate(rate, transport):
+    acq = Acquisition.simulated("shimmer3", rate, seconds=1.5, seed=4, transport=transport)
+    with acq:
+        assert acq.wait(20)
+    got, unit = recorded(acq), acq.emulator.stats
+    assert unit.sent > rate and len(got) == unit.sent - HELD_AT_END  # streams after the handshake
+    np.testing.assert_array_equal(got, expected_rows(rate, 4, unit.sent)[:len(got)])
+    np.testing.assert_allclose(np.diff(got[:, 0]), 1 / rate, rtol=1e-9)
+    assert acq.stats.malformed == acq.stats.dropped == acq.stats.truncated == 0
+    info = acq.device_info
+    assert info["rate_hz"] == f"{rate:g}" and info["model"] == "Shimmer3"
+    assert info["calibration"] == "unit" and info["mag_unit"] == "counts"
+    assert info["unit_id"] == "Shimmer_0004"
+    assert [e.kind for e in kinds(acq)][-2:] == ["connected", "disconnected"]
+
+
+# Lost packets with packets that lost bytes (a UART overrun), or with line noise between
+# packets. (Both next to each other cannot be told apart without a checksum: a damaged packet
+# followed by noise looks like a whole one followed by noise.)
+@pytest.mark.parametrize("transport", TRANSPORTS)
+@pytest.mark.parametrize("faults", [{"drop": 0.04, "bad_crc": 0.05}, {"drop": 0.04,
+                                                                       "garbage": 0.05}])
+def test_lost_and_corrupt_packets_are_counted_and_every_good_one_kept(transport, faults):
+    rate = 204.8
+    acq = Acquisition.simulated("shimmer3", rate, seconds=3.0, seed=7, transport=transport,
+                                **faults)
+    with acq:
+        assert acq.wait(20)
+    got, unit, stats = recorded(acq), acq.emulator.stats, acq.stats
+    assert unit.dropped > 0 and unit.corrupted + unit.garbage_bursts > 0
+    assert len(got) == unit.sent - unit.corrupted - HELD_AT_END
+    index = np.rint(got[:, 0] * rate).astype(int)  # each row is the packet of its timestamp
+    np.testing.assert_array_equal(got, expected_rows(rate, 7, index[-1] + 1)[index])
+    # Lost and damaged packets leave timestamp gaps (none after the last good one).
+    assert 0 <= unit.dropped + unit.corrupted - stats.dropped <= 3
+    assert stats.dropped == index[-1] + 1 - len(got)
+    assert 1 <= stats.malformed <= unit.corrupted + unit.garbage_bursts
+
+
+def test_a_unit_left_streaming_is_stopped_and_recorded_from_its_first_packet():
+    acq = Acquisition.simulated("shimmer3", 102.4, seconds=2.0, seed=1,
+                                device_options={"streaming": True})
+    with acq:
+        assert acq.wait(20)
+    got = recorded(acq)
+    assert len(got) > 100 and got[0, 0] == 0.0
+    np.testing.assert_allclose(np.diff(got[:, 0]), 1 / 102.4, rtol=1e-9)
+    assert acq.stats.malformed == acq.stats.dropped == 0
+
+
+def test_listening_keeps_the_units_own_rate_and_channels():
+    unit = EmulatedUnit("shimmer3", 51.2, seconds=2.0, seed=2,
+                        device_options={"calibrated": False}).start(paused=True)
+    acq = Acquisition(unit.port, "shimmer3", unit.sensor, configure=False)
+    acq.emulator = unit
+    with acq:
+        assert acq.wait(20)
+    got, info = recorded(acq), acq.device_info
+    assert info["rate_hz"] == "51.2" and info["calibration"] == "defaults"
+    assert info["channels"] == "00 01 02 03 0a 0b 0c 07 09 08"  # battery voltage too
+    assert len(got) == unit.stats.sent - HELD_AT_END
+    np.testing.assert_allclose(np.diff(got[:, 0]), 1 / 51.2, rtol=1e-9)
+
+
+@pytest.mark.parametrize("options, said", [({"answers": False}, "no answer to device version"),
+                                           ({"logging": True}, "NACK")])
+def test_a_unit_that_does_not_answer_or_refuses_fails_with_one_message(options, said):
+    acq = Acquisition.simulated("shimmer3", 102.4, seconds=3.0, device_options=options)
+    with acq:
+        assert acq.wait(20)
+    failed = [e for e in kinds(acq) if e.kind == "failed"]
+    assert len(failed) == 1 and said in failed[0].message
+    assert "Shimmer3 (LogAndStream)" in failed[0].message and acq.stats.samples == 0
+
+
+@pytest.mark.parametrize("transport", TRANSPORTS)
+@pytest.mark.parametrize("rate", RATES)
+def test_emulate_and_record_from_the_command_line(tmp_path, rate, transport):
+    output = tmp_path / "rec.csv"
+    proc = subprocess.Popen([*MAGCAL, "emulate", "--protocol", "shimmer3", "--rate", str(rate),
+                             "--seconds", "20", "--seed", "3", "--transport", transport],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        port = proc.stdout.readline().strip()
+        out = subprocess.run([*MAGCAL, "record", "--port", port, "--protocol", "shimmer3",
+                              "--rate", str(rate), "--seconds", "2", "-o", str(output)],
+                             capture_output=True, text=True, timeout=60)
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=10)
+    assert out.returncode == 0, out.stderr
+    rec = load_recording(output)
+    meta = rec.meta
+    assert meta["protocol"] == "shimmer3" and meta["model"] == "Shimmer3"
+    assert meta["rate_hz"] == f"{rate:g}" and meta["calibration"] == "unit"
+    assert meta["mag_unit"] == "counts" and meta["unit_id"] == "Shimmer_0003"
+    assert meta["accel_calibration"].startswith("unit: offset=")
+    assert len(rec) >= 1.5 * rate
+    np.testing.assert_allclose(np.diff(rec.time), 1 / rate, atol=2e-6)  # 6 decimals
+    index = np.rint(rec.time * rate).astype(int)
+    np.testing.assert_array_equal(index, np.arange(len(rec)))  # no packet missing

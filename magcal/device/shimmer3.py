@@ -88,6 +88,9 @@ SENSORS = (0x80 | 0x40 | 0x20, 0x00, 0x00)
 CALIBRATION_LEN = 21        # SC_DATA_LEN_STD_IMU_CALIB
 GRID_TOLERANCE_TICKS = 3    # a late sample interrupt moves a stamp by a tick or two
 SEARCH_BYTES = 256          # how far past a packet the next one is looked for
+NEAR_PERIODS = 16           # a packet this close after another confirms it
+CHAIN = 3                   # packets in a row that confirm a first or far-off packet
+DEPTH = 3                   # damaged packets in a row that the decoder sees through
 REPLY_STARTS = (ACK, NACK, 0x8A)  # bytes that start a reply between packets
 
 # Channel ids (shimmer_btsd.h) and their widths in bytes on Shimmer3 (the streaming-format
@@ -99,6 +102,7 @@ WIDTHS = {**{cid: 2 for cid in range(0x00, 0x1B)}, 0x1B: 3, 0x1C: 2, 0x1D: 1, 0x
           0x1F: 3, 0x20: 1, 0x21: 3, 0x22: 3, 0x23: 2, 0x24: 2, 0x25: 2, 0x26: 2, 0x27: 2,
           0x28: 2}
 MAX_CHANNELS = 45
+MAX_NAME = 64               # the longest name or directory a reply carries
 
 GYRO_SENSITIVITY = (131.0, 65.5, 32.8, 16.4)  # LSB per deg/s for +-250/500/1000/2000 deg/s
 GYRO_RANGES_DPS = (250, 500, 1000, 2000)
@@ -274,7 +278,9 @@ def reply_length(buf: bytes | bytearray, pos: int = 0) -> int | None:
     if opcode in fixed:
         return need(fixed[opcode])
     if opcode == SHIMMERNAME_RESPONSE:
-        return need(3 + buf[pos + 2]) if len(buf) - pos >= 3 else None
+        if len(buf) - pos < 3:
+            return None
+        return need(3 + buf[pos + 2]) if buf[pos + 2] <= MAX_NAME else 0
     if opcode == INSTREAM_CMD_RESPONSE:
         inner = _instream_length(buf, pos + 1)
         return inner and inner + 1
@@ -290,10 +296,10 @@ def _instream_length(buf, pos: int) -> int | None:
         total = 3
     elif nested == 0x94:
         total = 5
-    elif nested == 0x88:
+    elif nested == 0x88:  # the SD card's directory name
         if len(buf) - pos < 3:
             return None
-        total = 3 + buf[pos + 2]
+        total = 3 + buf[pos + 2] if buf[pos + 2] <= MAX_NAME else 0
     else:
         return 0
     return total if len(buf) - pos >= total else None
@@ -336,10 +342,13 @@ class Shimmer3Decoder(Decoder):
         return self._rows(raw)
 
     def _reply(self, buf: bytearray, pos: int) -> int | None:
+        """A reply between packets (what follows it must start a packet or a reply)."""
+        whole = self._reply_then_packet(buf, pos)
+        if not whole:
+            return None if whole is None else 0
         length = reply_length(buf, pos)
-        if length:
-            self._take_reply(bytes(buf[pos:pos + length]))
-            self.stats.ignored += 1
+        self._take_reply(bytes(buf[pos:pos + length]))
+        self.stats.ignored += 1
         return length
 
     def _take_reply(self, reply: bytes) -> None:
@@ -358,56 +367,101 @@ class Shimmer3Decoder(Decoder):
         if layout is None:
             return 0
         length = layout.length
-        if len(buf) - pos < 1 + TIMESTAMP_BYTES:
+        if len(buf) - pos < length:
             return None
         ticks = self._ticks(buf, pos)
-        periods = self._periods(self._last_ticks, ticks) if self._last_ticks is not None else 1
+        first = self._last_ticks is None
+        periods = 1 if first else self._periods(self._last_ticks, ticks)
         if not periods:
             return 0
-        following = self._next_start(buf, pos, ticks)
-        if following is None:
-            return None
-        if following < pos + length:  # not a packet, or one that lost bytes
-            return 0
-        if self._last_ticks is not None:
+        # A few periods after the last packet, the next packet confirms it; the first one, or
+        # one far away (lost packets, or noise that looks like a packet), needs a run of them.
+        near = not first and periods <= NEAR_PERIODS
+        whole = self._whole(buf, pos, ticks, 1 if near else CHAIN)
+        if not whole:
+            return whole
+        if not first:
             self._elapsed += (ticks - self._last_ticks) % self._modulus
             self.stats.dropped += periods - 1
         self._last_ticks, self._synced, self._in_corrupt_region = ticks, True, False
         raw.append([self._elapsed, *layout.values(bytes(buf[pos:pos + length]))])
         return length
 
-    def _next_start(self, buf: bytearray, pos: int, ticks: int) -> int | None:
-        """Where the stream goes on after a packet candidate at ``pos`` stamped ``ticks``: a
-        reply right after it (in step with the stream), or the next confirmed packet, looked
-        for right after it first; -1 when none comes within ``SEARCH_BYTES``; None: more bytes
-        are needed. The candidate is a packet only when that is at or after its end."""
+    def _whole(self, buf: bytearray, pos: int, ticks: int, chain: int) -> bool | None:
+        """Whether the candidate at ``pos`` stamped ``ticks`` is a whole packet: no packet of
+        the next few periods starts inside it (it would have lost bytes), and ``chain``
+        packets on the grid follow it, right after it or past some garbage. None: more bytes
+        are needed."""
         end = pos + self.layout.length
-        if end >= len(buf):
-            return end if self._final and self._synced and end == len(buf) else None
-        if self._synced and buf[end] in REPLY_STARTS:
-            return end
-        for at in (end, *range(pos + 1, min(len(buf), end + SEARCH_BYTES))):
-            if buf[at] == DATA_PACKET:
-                confirmed = self._confirmed(buf, at, ticks)
-                if confirmed is None:
-                    return None
-                if confirmed:
-                    return at
-        return None if len(buf) < end + SEARCH_BYTES and not self._final else -1
+        if len(buf) < end + 1 + TIMESTAMP_BYTES and not self._final:
+            return None
+        inside = self._starts_inside(buf, pos, ticks, DEPTH)
+        if inside is not False:
+            return None if inside is None else False
+        if self._synced and buf[end:end + 1] and buf[end] in REPLY_STARTS:
+            reply = self._reply_then_packet(buf, end)
+            if reply is not False:
+                return reply
+        return self._continues(buf, end, ticks, chain)
 
-    def _confirmed(self, buf: bytearray, at: int, ticks: int) -> bool | None:
-        """A packet at ``at`` on the grid after ``ticks``, followed by a reply or by a packet on
-        the grid after it (or by the end of a finished stream). None: more bytes needed."""
-        after = at + self.layout.length
-        if at + 1 + TIMESTAMP_BYTES > len(buf):
-            return None if not self._final else False
-        then = self._ticks(buf, at)
-        if not self._periods(ticks, then):
-            return False
-        if after + 1 + TIMESTAMP_BYTES > len(buf):
-            return (after == len(buf)) if self._final else None
-        return buf[after] in REPLY_STARTS or (
-            buf[after] == DATA_PACKET and bool(self._periods(then, self._ticks(buf, after))))
+    def _reply_then_packet(self, buf: bytearray, at: int) -> bool | None:
+        """A reply at ``at`` (between packets, in step with the stream) followed by a packet,
+        another reply or the end of a finished stream."""
+        length = reply_length(buf, at)
+        if not length:
+            return None if length is None else False
+        after = at + length
+        if after >= len(buf):
+            return True if self._final else None
+        return buf[after] == DATA_PACKET or buf[after] in REPLY_STARTS
+
+    def _continues(self, buf: bytearray, end: int, ticks: int, chain: int) -> bool | None:
+        """``chain`` packets on the grid after ``ticks`` from ``end`` on, or past some garbage
+        (then at least two)."""
+        follows = self._follows(buf, end, ticks, chain)
+        if follows is not False:
+            return follows
+        for at in range(end + 1, min(len(buf), end + SEARCH_BYTES)):
+            if buf[at] == DATA_PACKET:
+                follows = self._follows(buf, at, ticks, max(chain, 2), NEAR_PERIODS)
+                if follows is not False:
+                    return follows
+        return None if len(buf) < end + SEARCH_BYTES and not self._final else False
+
+    def _starts_inside(self, buf: bytearray, pos: int, ticks: int, depth: int) -> bool | None:
+        """Whether a packet of the next few periods after ``ticks`` starts inside the one at
+        ``pos``: one followed by a packet on the grid, or one that lost bytes in turn (up to
+        ``depth`` in a row)."""
+        end = pos + self.layout.length
+        for at in range(pos + 1, min(end, len(buf) - TIMESTAMP_BYTES)) if depth else ():
+            if buf[at] != DATA_PACKET:
+                continue
+            then = self._ticks(buf, at)
+            if not self._periods(ticks, then, NEAR_PERIODS):
+                continue
+            real = self._follows(buf, at + self.layout.length, then, 1)
+            if real is False:
+                real = self._starts_inside(buf, at, then, depth - 1)
+            if real is not False:
+                return real
+        return False
+
+    def _follows(self, buf: bytearray, at: int, ticks: int, chain: int,
+                 most: int | None = None) -> bool | None:
+        """``chain`` packets on the grid from ``at`` on, the first at most ``most`` periods
+        after ``ticks``; the end of a finished stream ends the run early."""
+        for link in range(chain):
+            if at == len(buf) and self._final:
+                return True
+            if at + 1 + TIMESTAMP_BYTES > len(buf):
+                return False if self._final else None
+            if buf[at] != DATA_PACKET:
+                return False
+            then = self._ticks(buf, at)
+            if not self._periods(ticks, then, most if link == 0 else NEAR_PERIODS):
+                return False
+            at, ticks = at + self.layout.length, then
+        return True
 
     def _skip(self) -> None:
         if not self._in_corrupt_region:
@@ -434,14 +488,15 @@ class Shimmer3Decoder(Decoder):
     def _ticks(self, buf, pos: int) -> int:
         return int.from_bytes(buf[pos + 1:pos + 1 + TIMESTAMP_BYTES], "little")
 
-    def _periods(self, last: int, ticks: int) -> int:
-        """Whole sample periods from ``last`` to ``ticks`` (0: off the grid, or more than half
-        the timestamp's range, which a wrap makes indistinguishable from a reorder)."""
+    def _periods(self, last: int, ticks: int, most: int | None = None) -> int:
+        """Whole sample periods from ``last`` to ``ticks``, at most ``most`` (default: half
+        the timestamp's range, past which a wrap and a reorder look alike); 0: off the grid."""
         divider = self.layout.inquiry.divider
         step = (ticks - last) % self._modulus
         periods = round(step / divider)
         on_grid = abs(step - periods * divider) <= GRID_TOLERANCE_TICKS
-        return periods if on_grid and 1 <= periods <= self._modulus // (2 * divider) else 0
+        most = self._modulus // (2 * divider) if most is None else most
+        return periods if on_grid and 1 <= periods <= most else 0
 
     def _make_layout(self) -> Layout | None:
         inquiry = self._inquiry
