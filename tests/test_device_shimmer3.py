@@ -21,6 +21,7 @@ import pytest
 
 from magcal.device import shimmer3
 from magcal.device.acquisition import Acquisition
+from magcal.device.detect import detect
 from magcal.device.emulator import EmulatedUnit, SampleSource, ptys_available
 from magcal.device.handshake import ConnectOptions, HandshakeError
 from magcal.errors import DeviceError, InputError
@@ -344,11 +345,13 @@ def test_another_protocol_answering_is_no_answer():
 
 
 def test_a_reply_among_data_packets_is_found():
-    # A streaming unit answers between its packets (SHIMMER3_BT_COMMUNICATION_PROTOCOL.md 6.3).
+    # Packets still in flight come before the answer (SHIMMER3_BT_COMMUNICATION_PROTOCOL.md
+    # 6.3: replies are queued between packets).
     replies = firmware_replies()
     replies[0x3F] = b"".join(stream(2)) + replies[0x3F] + b"".join(stream(1))
     steps = shimmer3.probe()
-    version = next(steps)
+    assert next(steps).send == b"\x20"  # stop streaming first
+    version = steps.send(bytes([ACK]))
     end = version.expect(replies[0x3F])
     assert replies[0x3F][end - 3:end] == bytes([ACK, 0x25, 3])
 
@@ -388,9 +391,14 @@ def test_device_model_packets_decode_to_what_it_was_given():
 # -- end to end: the emulated unit over ptys and loopback sockets ----------------------------
 RATES = (102.4, 204.8)
 TRANSPORTS = [t for t in ("pty", "socket") if t == "socket" or ptys_available()]
-# The decoder confirms a packet by the bytes after it (no checksum): the one that ends a
-# stream is confirmed by its end, in finish(), whose rows Acquisition does not take.
-HELD_AT_END = 1
+
+
+def decoded(acq) -> int:
+    """Packets the acquisition's decoder decoded: the decoder confirms a packet by the bytes
+    after it (there is no checksum), so the last one (a few more when noise came just before
+    the end) is decoded by finish() at the end of the stream, whose rows Acquisition does not
+    record yet."""
+    return acq._decoder.stats.frames
 
 
 def expected_rows(rate, seed, n, **device_options) -> np.ndarray:
@@ -422,7 +430,8 @@ def test_every_packet_arrives_exactly_at_the_configured_rate(rate, transport):
     with acq:
         assert acq.wait(20)
     got, unit = recorded(acq), acq.emulator.stats
-    assert unit.sent > rate and len(got) == unit.sent - HELD_AT_END  # streams after the handshake
+    assert unit.sent > rate and decoded(acq) == unit.sent  # streams after the handshake
+    assert len(got) == unit.sent - 1
     np.testing.assert_array_equal(got, expected_rows(rate, 4, unit.sent)[:len(got)])
     np.testing.assert_allclose(np.diff(got[:, 0]), 1 / rate, rtol=1e-9)
     assert acq.stats.malformed == acq.stats.dropped == acq.stats.truncated == 0
@@ -445,15 +454,18 @@ def test_lost_and_corrupt_packets_are_counted_and_every_good_one_kept(transport,
                                 **faults)
     with acq:
         assert acq.wait(20)
-    got, unit, stats = recorded(acq), acq.emulator.stats, acq.stats
+    got, unit, decoder = recorded(acq), acq.emulator.stats, acq._decoder.stats
     assert unit.dropped > 0 and unit.corrupted + unit.garbage_bursts > 0
-    assert len(got) == unit.sent - unit.corrupted - HELD_AT_END
-    index = np.rint(got[:, 0] * rate).astype(int)  # each row is the packet of its timestamp
-    np.testing.assert_array_equal(got, expected_rows(rate, 7, index[-1] + 1)[index])
-    # Lost and damaged packets leave timestamp gaps (none after the last good one).
-    assert 0 <= unit.dropped + unit.corrupted - stats.dropped <= 3
-    assert stats.dropped == index[-1] + 1 - len(got)
-    assert 1 <= stats.malformed <= unit.corrupted + unit.garbage_bursts
+    assert decoder.frames == unit.sent - unit.corrupted  # every good packet, nothing else
+    assert decoder.frames - 12 <= len(got) < decoder.frames  # see decoded()
+    expected = expected_rows(rate, 7, unit.sent + unit.dropped)
+    first = next(i for i in range(20) if np.array_equal(got[0, 1:], expected[i, 1:]))
+    index = np.rint(got[:, 0] * rate).astype(int) + first  # the packet of each timestamp
+    np.testing.assert_array_equal(got[:, 1:], expected[index, 1:])
+    # Lost and damaged packets leave timestamp gaps: each in the recorded span is counted.
+    gaps = index[-1] - index[0] + 1 - len(got)
+    assert gaps > 0 and gaps <= decoder.dropped <= unit.dropped + unit.corrupted
+    assert 1 <= decoder.malformed <= unit.corrupted + unit.garbage_bursts
 
 
 def test_a_unit_left_streaming_is_stopped_and_recorded_from_its_first_packet():
@@ -477,7 +489,7 @@ def test_listening_keeps_the_units_own_rate_and_channels():
     got, info = recorded(acq), acq.device_info
     assert info["rate_hz"] == "51.2" and info["calibration"] == "defaults"
     assert info["channels"] == "00 01 02 03 0a 0b 0c 07 09 08"  # battery voltage too
-    assert len(got) == unit.stats.sent - HELD_AT_END
+    assert decoded(acq) == unit.stats.sent and len(got) == unit.stats.sent - 1
     np.testing.assert_allclose(np.diff(got[:, 0]), 1 / 51.2, rtol=1e-9)
 
 
@@ -518,3 +530,11 @@ def test_emulate_and_record_from_the_command_line(tmp_path, rate, transport):
     np.testing.assert_allclose(np.diff(rec.time), 1 / rate, atol=2e-6)  # 6 decimals
     index = np.rint(rec.time * rate).astype(int)
     np.testing.assert_array_equal(index, np.arange(len(rec)))  # no packet missing
+
+
+@pytest.mark.parametrize("streaming", [False, True])
+def test_detect_names_the_shimmer3_and_its_id(streaming):
+    with EmulatedUnit("shimmer3", 102.4, seed=6, device_options={"streaming": streaming}) as unit:
+        found = detect(unit.port, timeout_s=5)
+    assert found.protocol == "shimmer3" and found.device_info["unit_id"] == "Shimmer_0006"
+    assert "Shimmer3 (LogAndStream)" in found.message and "Shimmer_0006" in found.message

@@ -546,8 +546,6 @@ def divider_for(rate_hz: float) -> int:
 def handshake(options: ConnectOptions) -> Handshake:
     """The connect steps (see the module docstring); returns the recording's metadata."""
     divider = divider_for(DEFAULT_RATE_HZ if options.rate_hz is None else options.rate_hz)
-    yield Exchange(bytes([STOP_STREAMING]), _stopped, timeout_s=0.5, what="stop streaming",
-                   required=False)
     identity = yield from probe()
     if options.configure:
         yield Exchange(bytes([SET_SAMPLING_RATE]) + struct.pack("<H", divider), _ack,
@@ -575,8 +573,20 @@ def handshake(options: ConnectOptions) -> Handshake:
 
 
 def probe() -> Handshake:
-    """Identify the unit without changing anything (it may be streaming): device version,
-    firmware version and name (the first steps of :func:`handshake` too)."""
+    """Identify the unit without changing its configuration: stop streaming (answers are
+    only told apart from data on a quiet line), device version, firmware version, name."""
+    yield from _stop_and_drain()
+    return (yield from _identify())
+
+
+def _stop_and_drain() -> Handshake:
+    yield Exchange(bytes([STOP_STREAMING]), _stopped, timeout_s=0.5, what="stop streaming",
+                   required=False)
+    return {}
+
+
+def _identify() -> Handshake:
+    """Device version, firmware version and name (refused: not a Shimmer3 on LogAndStream)."""
     replies = []
     for step in (Exchange(bytes([GET_DEVICE_VERSION]), _answer(DEVICE_VERSION_RESPONSE),
                           what="device version"),
@@ -635,7 +645,7 @@ def _answer(opcode: int):
     """The expect function of a query answered ``ACK opcode payload``; found wherever it
     starts, as a unit that streams puts it between its data packets."""
     def expect(received: bytes) -> int | None:
-        if received[:1] == bytes([NACK]):
+        if received == bytes([NACK]):  # (a streaming unit's bytes before the answer vary)
             raise DeviceError(f"the Shimmer3 refused query 0x{opcode - 1:02x} (NACK)")
         start = received.find(bytes([ACK, opcode]))
         length = reply_length(received, start) if start >= 0 else None
