@@ -5,13 +5,14 @@ shimmer_btsd.h``, ``shimmer3_common_source/Bluetooth_SD/shimmer_bt_comms.h``, ``
 ``log-and-stream-common``: ``Calibration/shimmer_calibration.{h,c}`` and the protocol and
 streaming-format documents under ``docs/``). The GPL-licensed Python client is not used.
 
-The protocol is an unframed byte stream over Bluetooth SPP (or the dock's serial port). The
-host sends a command byte and its arguments; the unit answers ``ACK`` (0xFF), for a query
-followed by a response opcode and its payload, or ``NACK`` (0xFE) when it refuses (a
-configuration write while it is logging to its card). Once streaming, each sample is a data
-packet ``0x00 | timestamp (3 bytes, little-endian, 32768 Hz ticks) | channels``, with no
-length and no checksum: what the channel bytes mean comes only from the inquiry response's
-channel list, and replies to commands sent while streaming sit between packets.
+The protocol is an unframed byte stream over Bluetooth SPP (the dock's serial port speaks
+another, configuration-only protocol). The host sends a command byte and its arguments; the
+unit answers ``ACK`` (0xFF), for a query followed by a response opcode and its payload, or
+``NACK`` (0xFE) when it refuses (a configuration write while it is logging to its card); it
+ignores bytes it does not know. Once streaming, each sample is a data packet ``0x00 |
+timestamp (3 bytes, little-endian, 32768 Hz ticks) | channels``, with no length and no
+checksum: what the channel bytes mean comes only from the inquiry response's channel list,
+and replies to commands sent while streaming sit between packets.
 
 **Handshake** (:func:`handshake`): stop streaming (a unit left streaming by a previous
 session), device version (must be a Shimmer3), firmware version (must be LogAndStream), the
@@ -28,15 +29,19 @@ order as the board sends it (gyroscope big-endian; magnetometer big-endian on th
 whose axes come X, Z, Y, little-endian on the later LSM303AHTR, X, Y, Z: the inquiry's axis
 order tells them apart); time from the timestamp, unwrapped, first sample at 0; a timestamp
 step of ``k`` periods counts ``k - 1`` dropped samples. As packets carry no checksum, a packet
-is accepted only when its timestamp lies on the sampling grid and the bytes after it start
-the next packet (or a reply): the decoder holds the last packet until the next bytes arrive
-(:meth:`Shimmer3Decoder.finish` returns it at the end of the stream). Anything else is a
-corrupt region, counted once in ``malformed`` and resynchronised. Gyroscope (rad/s) and
-accelerometer (m/s^2) are scaled by the unit's calibration ``c = R^-1 K^-1 (u - b)``, or,
-where it cannot be read (all 0xFF, degenerate), by the firmware's documented defaults for the
-configured range; the magnetometer stays in raw counts, repeated values included (the chip
-converts more slowly than the unit samples at high rates, and the firmware resends its last
-reading).
+is accepted only when its timestamp lies on the sampling grid after the last one and the
+next packet starts on the grid right after it (a reply may sit between them; noise may too,
+then two packets in a row must follow it); a packet that lost bytes shows by a whole packet
+starting inside it. The first packet, and one far from the last (a long gap, or noise that
+looks like a packet), need three packets in a row. The decoder so holds the last packet
+until the next bytes arrive (:meth:`Shimmer3Decoder.finish` returns it at the end of the
+stream). A packet that lost bytes right before noise cannot be told from a whole one.
+Anything else is a corrupt region, counted once in ``malformed`` and resynchronised.
+Gyroscope (rad/s) and accelerometer (m/s^2) are scaled by the unit's calibration
+``c = R^-1 K^-1 (u - b)``, or, where it cannot be read (all 0xFF, degenerate), by the
+firmware's documented defaults for the configured range; the magnetometer stays in raw
+counts, repeated values included (the chip converts more slowly than the unit samples at
+high rates, and the firmware resends its last reading).
 """
 
 from __future__ import annotations
