@@ -28,11 +28,12 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "apply": ("core", "apply a profile: calibrated body-frame field"),
     "demo": ("core", "the whole pipeline on simulated data (paper's Tables)"),
     "ports": ("device", "list serial ports"),
+    "detect": ("device", "which unit is on a port (listens, then tries the handshakes there)"),
     "record": ("device", "record from a sensor unit to a recording CSV"),
     "emulate": ("device", "simulated sensor units on pseudo-terminals (or loopback sockets)"),
     "posture": ("posture", "estimate orientation (VQF fusion, or gyro integration only)"),
     "validate": ("posture", "the paper's Table 2: heading and inclination RMSE per calibration"),
-    "import": ("lab", "vendor exports (Xsens MT Manager, delimited text) to recordings"),
+    "import": ("lab", "vendor exports (Xsens MT Manager, APDM, delimited text) to recordings"),
 }
 COMPILE_NOTICE = ("magcal: compiling the filter kernels once (numba, some seconds); later runs "
                   "load them from the cache")

@@ -53,7 +53,10 @@ EVERY_PACKET = 0xFFFF  # output frequency of counters/time stamps: with every pa
 TICKS_PER_S = 10_000   # SampleTimeFine
 DEFAULT_RATE_HZ = 100.0
 MAX_MAG_RATE_HZ = 100.0
+RATE_PACKETS = 16      # the decoder tells the rates from the first packets
 BASE_RATE_HZ = 400     # MTi 600/100 series: output rates divide 400 Hz (field: 100 Hz)
+PACKET_BYTES = 4 + 5 + 7 + 2 * 15 + 1  # an MTData2 packet as configured, without the field
+FIELD_BYTES = 15                       # the MagneticField item
 _VECTORS = {ACCELERATION: 4, RATE_OF_TURN: 1, MAGNETIC_FIELD: 7}  # row column of x
 _FLOAT_FORMATS = {0x0: ">3f", 0x3: ">3d"}   # XDI precision nibble: float32, float64
 _XDI_ITEM = struct.Struct(">HB")
@@ -123,6 +126,7 @@ class XbusDecoder(Decoder):
         self._last_counter: int | None = None
         self._last_ticks: int | None = None
         self._elapsed_ticks = 0
+        self._first_packets: list[tuple[int, bool]] = []  # (elapsed ticks, has field)
 
     def _decode(self) -> list[tuple]:
         buf, stats, rows, pos = self._buf, self.stats, [], 0
@@ -163,17 +167,38 @@ class XbusDecoder(Decoder):
         return None
 
     def _mtdata2(self, data: bytes) -> tuple | None:
+        """A row, or None: for a packet that does not parse or repeats the last one
+        (malformed), or one without time stamp, acceleration or rate of turn (ignored; its
+        PacketCounter still counts, so it leaves no gap)."""
         items = mtdata2_items(data)
-        if items is None or not {SAMPLE_TIME_FINE, ACCELERATION, RATE_OF_TURN} <= items.keys():
-            self.stats.malformed += 1
+        if items is None or SAMPLE_TIME_FINE not in items:
+            self.stats.malformed += items is None
+            self.stats.ignored += items is not None
             return None
         if not self._advance(items.get(PACKET_COUNTER), items[SAMPLE_TIME_FINE]):
             return None
+        if not {ACCELERATION, RATE_OF_TURN} <= items.keys():
+            self.stats.ignored += 1
+            return None
+        if len(self._first_packets) < RATE_PACKETS:
+            self._learn_rates(MAGNETIC_FIELD in items)
         row = [self._elapsed_ticks / TICKS_PER_S] + [math.nan] * 9
         for xdi, column in _VECTORS.items():
             if xdi in items:
                 row[column:column + 3] = items[xdi]
         return tuple(row)
+
+    def _learn_rates(self, has_field: bool) -> None:
+        """``rate_hz`` and ``mag_rate_hz`` in :attr:`device_info` from the first packets'
+        SampleTimeFine (what a unit recorded as it streams, unconfigured, says of itself)."""
+        self._first_packets.append((self._elapsed_ticks, has_field))
+        if len(self._first_packets) < RATE_PACKETS:
+            return
+        ticks = np.array([t for t, _ in self._first_packets])
+        field = ticks[[f for _, f in self._first_packets]]
+        rates = [("rate_hz", ticks)] + ([("mag_rate_hz", field)] if len(field) > 1 else [])
+        self._add_info([(key.encode(), f"{TICKS_PER_S / np.median(np.diff(t)):.4g}".encode())
+                        for key, t in rates])
 
     def _advance(self, counter: int | None, ticks: int) -> bool:
         """Count a PacketCounter gap and unwrap SampleTimeFine; False for a repeated packet."""
@@ -239,6 +264,17 @@ def output_rates(rate_hz: float | None) -> tuple[int, int]:
     return rate, mag
 
 
+def check_bandwidth(rate_hz: int, mag_rate_hz: int, baudrate: int | None) -> None:
+    """InputError when the configured packets cannot pass at ``baudrate`` (8N1: 10 bits per
+    byte): 47 bytes per packet (header, PacketCounter, SampleTimeFine, Acceleration,
+    RateOfTurn, checksum) and 15 more with MagneticField."""
+    need = 10 * (rate_hz * PACKET_BYTES + mag_rate_hz * FIELD_BYTES)
+    if baudrate and need > baudrate:
+        raise InputError(f"--rate {rate_hz:g} Hz needs {need} bit/s, more than {baudrate} baud "
+                         "carry: use --baud 921600 (set the MTi to it in MT Manager, Device "
+                         "Settings) or a lower --rate")
+
+
 def output_configuration(rate_hz: int, mag_rate_hz: int) -> bytes:
     """SetOutputConfiguration data: ``{XDI u16, output frequency u16}`` pairs."""
     pairs = [(PACKET_COUNTER, EVERY_PACKET), (SAMPLE_TIME_FINE, EVERY_PACKET),
@@ -256,7 +292,9 @@ def expect_reply(mid: int, what: str):
             if found == ERROR:
                 code = data[0] if data else -1
                 raise DeviceError(f"the MTi refused {what}: error 0x{code:02X} "
-                                  f"({ERROR_CODES.get(code, 'unknown error')})")
+                                  f"({ERROR_CODES.get(code, 'unknown error')}); a unit of "
+                                  "another series may not output this rate: try --rate 100, "
+                                  "or check its settings in MT Manager")
         return None
     return expect
 
@@ -274,6 +312,7 @@ def handshake(options: ConnectOptions) -> Handshake:
     """Configure the unit (or listen to it): see the module docstring. Returns the metadata."""
     rate, mag_rate = output_rates(options.rate_hz)
     if options.configure:
+        check_bandwidth(rate, mag_rate, options.baudrate)
         config = yield Exchange(message(GO_TO_CONFIG), expect_reply(GO_TO_CONFIG + 1,
                                 "GoToConfig"), what="GoToConfig", required=False)
         if config:
@@ -326,13 +365,17 @@ class MtiDevice:
     (rates must divide 400 Hz, field 100 Hz; else Error 0x21) and GoToMeasurement with the
     MID + 1 acknowledgements; in measurement mode only GoToConfig, ReqDID and ReqProductCode
     (anything else: Error 0x04). ``answers=False``: a unit whose receive line is not connected
-    (it streams and never answers). The DeviceID is drawn from ``seed``.
+    (it streams and never answers). The DeviceID is drawn from ``seed``. ``baudrate`` is the
+    one it is set to (921600, as for 400 Hz; a pty or socket does not enforce it);
+    ``max_rate_hz`` the highest output rate it accepts (a lower one: a unit of another series).
     """
 
     def __init__(self, rate_hz: float | None = None, seed: int = 0, *, streaming: bool = True,
                  answers: bool = True, product_code: str = "MTi-630-8A1G6",
-                 first_counter: int = 0, first_ticks: int = 0):
+                 first_counter: int = 0, first_ticks: int = 0, baudrate: int = 921600,
+                 max_rate_hz: int = BASE_RATE_HZ):
         self.rate_hz, self.mag_rate_hz = (float(r) for r in output_rates(rate_hz))
+        self.baudrate, self.max_rate_hz = baudrate, max_rate_hz
         self.device_id = 0x03880000 + (seed & 0xFFFF)
         self.product_code = product_code
         self.streaming, self.answers = streaming, answers
@@ -372,6 +415,7 @@ class MtiDevice:
         pairs = dict(struct.iter_unpack(">HH", data)) if len(data) % 4 == 0 else {}
         rate, mag = pairs.get(ACCELERATION), pairs.get(MAGNETIC_FIELD)
         if not (rate and rate == pairs.get(RATE_OF_TURN) and BASE_RATE_HZ % rate == 0
+                and rate <= self.max_rate_hz
                 and (mag is None or (mag <= MAX_MAG_RATE_HZ and rate % mag == 0))):
             return message(ERROR, bytes([0x21]))
         self.rate_hz, self.mag_rate_hz = float(rate), float(mag or 0)
