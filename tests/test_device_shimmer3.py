@@ -19,7 +19,7 @@ import sys
 import numpy as np
 import pytest
 
-from magcal.device import shimmer3
+from magcal.device import emulator, shimmer3
 from magcal.device.acquisition import Acquisition
 from magcal.device.detect import detect
 from magcal.device.emulator import EmulatedUnit, SampleSource, ptys_available
@@ -393,11 +393,16 @@ RATES = (102.4, 204.8)
 TRANSPORTS = [t for t in ("pty", "socket") if t == "socket" or ptys_available()]
 
 
+@pytest.fixture(autouse=True)
+def patient_emulator(monkeypatch):
+    """A loaded machine may hold the reader back for more than the emulator's usual second
+    before it closes its port at the end of a stream (unread bytes are then lost): wait."""
+    monkeypatch.setattr(emulator, "DRAIN_TIMEOUT_S", 15.0)
+
+
 def decoded(acq) -> int:
-    """Packets the acquisition's decoder decoded: the decoder confirms a packet by the bytes
-    after it (there is no checksum), so the last one (a few more when noise came just before
-    the end) is decoded by finish() at the end of the stream, whose rows Acquisition does not
-    record yet."""
+    """Packets the acquisition's decoder decoded (the last one only at the end: the decoder
+    confirms a packet by the bytes after it, there is no checksum)."""
     return acq._decoder.stats.frames
 
 
@@ -430,8 +435,7 @@ def test_every_packet_arrives_exactly_at_the_configured_rate(rate, transport):
     with acq:
         assert acq.wait(20)
     got, unit = recorded(acq), acq.emulator.stats
-    assert unit.sent > rate and decoded(acq) == unit.sent  # streams after the handshake
-    assert len(got) == unit.sent - 1
+    assert unit.sent > rate and decoded(acq) == len(got) == unit.sent  # after the handshake
     np.testing.assert_array_equal(got, expected_rows(rate, 4, unit.sent)[:len(got)])
     np.testing.assert_allclose(np.diff(got[:, 0]), 1 / rate, rtol=1e-9)
     assert acq.stats.malformed == acq.stats.dropped == acq.stats.truncated == 0
@@ -456,8 +460,7 @@ def test_lost_and_corrupt_packets_are_counted_and_every_good_one_kept(transport,
         assert acq.wait(20)
     got, unit, decoder = recorded(acq), acq.emulator.stats, acq._decoder.stats
     assert unit.dropped > 0 and unit.corrupted + unit.garbage_bursts > 0
-    assert decoder.frames == unit.sent - unit.corrupted  # every good packet, nothing else
-    assert decoder.frames - 12 <= len(got) < decoder.frames  # see decoded()
+    assert len(got) == decoder.frames == unit.sent - unit.corrupted  # every good one, no other
     expected = expected_rows(rate, 7, unit.sent + unit.dropped)
     first = next(i for i in range(20) if np.array_equal(got[0, 1:], expected[i, 1:]))
     index = np.rint(got[:, 0] * rate).astype(int) + first  # the packet of each timestamp
@@ -489,7 +492,7 @@ def test_listening_keeps_the_units_own_rate_and_channels():
     got, info = recorded(acq), acq.device_info
     assert info["rate_hz"] == "51.2" and info["calibration"] == "defaults"
     assert info["channels"] == "00 01 02 03 0a 0b 0c 07 09 08"  # battery voltage too
-    assert decoded(acq) == unit.stats.sent and len(got) == unit.stats.sent - 1
+    assert decoded(acq) == len(got) == unit.stats.sent
     np.testing.assert_allclose(np.diff(got[:, 0]), 1 / 51.2, rtol=1e-9)
 
 
