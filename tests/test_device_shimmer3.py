@@ -11,7 +11,9 @@ command and response bytes, ``LogAndStream/main.c`` (``SendResponse``, ``I2C_con
 ``docs/SHIMMER3_STREAMING_DATA_FORMAT.md`` for byte orders and the timestamp).
 """
 
+import json
 import math
+import re
 import struct
 import subprocess
 import sys
@@ -541,3 +543,27 @@ def test_detect_names_the_shimmer3_and_its_id(streaming):
         found = detect(unit.port, timeout_s=5)
     assert found.protocol == "shimmer3" and found.device_info["unit_id"] == "Shimmer_0006"
     assert "Shimmer3 (LogAndStream)" in found.message and "Shimmer_0006" in found.message
+
+
+@pytest.mark.slow
+def test_a_calibration_motion_recorded_from_the_emulated_shimmer3_calibrates(tmp_path):
+    # The 60 s motion of seed 0 played 5x faster; the unit's clock still counts 102.4 Hz.
+    # Recorded until the unit closes its port; sample counts, never elapsed time.
+    link, output, profile = tmp_path / "unit", tmp_path / "rec.csv", tmp_path / "p.json"
+    unit = subprocess.Popen([*MAGCAL, "emulate", "--protocol", "shimmer3", "--rate", "102.4",
+                             "--time-scale", "5", "--seconds", "13", "--link", str(link)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert unit.stdout.readline().strip() == str(link)
+    done = subprocess.run([*MAGCAL, "record", "--port", str(link), "--protocol", "shimmer3",
+                           "-o", str(output)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    _, err = unit.communicate(timeout=10)
+    sent = int(re.search(r"sent (\d+) frames", err).group(1))
+    recording = load_recording(output)
+    assert 2000 <= len(recording) == sent
+    np.testing.assert_allclose(np.diff(recording.time), 1 / 102.4, atol=2e-6)
+    out = subprocess.run([*MAGCAL, "calibrate", str(output), "--method", "1", "-o", str(profile)],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    offset = json.loads(profile.read_text())["calibration"]["offset"]
+    np.testing.assert_allclose(offset, [-1003, -872, -1098], atol=10)  # the simulated unit's
