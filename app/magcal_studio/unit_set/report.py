@@ -139,6 +139,8 @@ def find_recording(name: str, folder: Path) -> Path | None:
 def filed_outcomes(set_path: Path) -> tuple[dict, list[UnitOutcome], list[Path | None]]:
     """The set's units from ``set.json`` with their recordings (InputError, one line, when a
     unit's recording cannot be found: nothing is computed then)."""
+    if not set_path.is_file():
+        raise InputError(f"the profile set {set_path} does not exist: check the path")
     try:
         doc = read_set(set_path)
     except (OSError, ValueError) as exc:
