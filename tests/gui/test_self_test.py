@@ -36,9 +36,11 @@ def test_self_test_screenshots_touch_nothing_of_the_users(tmp_path):
     env = {**os.environ, "HOME": str(home), "XDG_CONFIG_HOME": str(config),
            "XDG_DATA_HOME": str(data), "MAGCAL_DATA_DIR": str(library),
            "QT_QPA_PLATFORM": "offscreen"}
+    # time scale 5, not 10: on a loaded machine the faster simulated unit can stall into a
+    # gap that refuses the recording, and the drive would end before saving profiles
     done = subprocess.run([sys.executable, "-m", "magcal_studio", "--self-test", "--screenshots",
                            str(tmp_path / "shots"), "--window-size", "1024x640",
-                           "--time-scale", "10"], env=env, capture_output=True, text=True,
+                           "--time-scale", "5"], env=env, capture_output=True, text=True,
                           timeout=900)
     assert (tmp_path / "shots" / "results-saved.png").exists(), done.stderr
     for folder, files in before.items():
