@@ -356,6 +356,9 @@ def run_batch(study: Path, out: Path, options: BatchOptions, executor: Executor,
                                     {k: v for k, v in record.items() if k != "outputs"})
                 finish_trial(what, record)
     manifest.write()
+    # sessions finish in any order on several workers: the tables keep the study's order
+    result.units.sort(key=lambda u: u["session"])  # stable: a session's units keep theirs
+    result.trials.sort(key=lambda t: (t["session"], t["trial"]))
     _write_tables(out, result)
     return result
 
@@ -409,8 +412,7 @@ def _check_output(out: Path) -> None:
 
 def _write_tables(out: Path, result: BatchResult) -> None:
     write_atomic(out / "summary.csv", _csv_text(SUMMARY_COLUMNS, result.units))
-    write_atomic(out / "trials.csv", _csv_text(TRIAL_COLUMNS, sorted(
-        result.trials, key=lambda t: (t["session"], t["trial"]))))
+    write_atomic(out / "trials.csv", _csv_text(TRIAL_COLUMNS, result.trials))
 
 
 def _csv_text(columns, rows) -> str:
