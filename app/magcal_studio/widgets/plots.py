@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt, Signal
-from PySide6.QtGui import QIcon, QPainter, QPalette, QPen, QPixmap
+from PySide6.QtGui import QFont, QFontMetricsF, QIcon, QPainter, QPalette, QPen, QPixmap
 from PySide6.QtWidgets import (
     QHBoxLayout,
     QLabel,
@@ -23,9 +23,14 @@ from .. import figures
 from .theme import AXIS_PENS, SERIES_COLOURS, align_left_axes, palette_colour
 
 PARAMETERS = (("sensitivity", "sensitivity G (raw per unit field)"), ("offset", "offset B (raw)"))
-LIVE_TITLES = ("sensitivity G", "offset B")  # the live plot is narrow: short titles
+#: The live plot is small: no titles (at 1024x640 they took the plots' height), short y
+#: labels that fit a plot's height (two long ones overlapped), the latest values and what
+#: the curves are in a wrapped line below the plots (in a title they were cut off).
+LIVE_LABELS = ("\u0394G (%)", "\u0394B (%)")
+LIVE_NAMES = ("sensitivity G", "offset B")
 ANGLES = figures.ANGLES
 LEGEND_ROW_PX = 22
+TICK_LABEL_GAP = 1.6  # tick labels of a sparse axis: this many text heights apart at least
 
 
 class _Stack(QWidget):
@@ -107,6 +112,25 @@ class ConvergencePlot(_Stack):
                 plot.setYRange(low - pad, high + pad)
 
 
+class SparseAxis(pg.AxisItem):
+    """An axis whose tick labels stay at least :data:`TICK_LABEL_GAP` text heights apart
+    (pyqtgraph spaces ticks by the axis length alone: on a 50 px plot they overlapped)."""
+
+    def __init__(self, orientation, **options):
+        super().__init__(orientation, **options)
+        self.setStyle(hideOverlappingLabels=True)  # none past the ends, over the next plot's
+
+    def tickSpacing(self, minVal, maxVal, size):
+        levels = super().tickSpacing(minVal, maxVal, size)
+        height = QFontMetricsF(self.style["tickFont"] or self.font()).height()
+        least = (maxVal - minVal) * TICK_LABEL_GAP * height / max(size, 1.0)
+        kept = [(spacing, offset) for spacing, offset in levels if spacing >= least]
+        if kept or least <= 0:
+            return kept
+        power = 10.0 ** np.floor(np.log10(least))
+        return [(next(power * m for m in (1, 2, 5, 10) if power * m >= least), 0)]
+
+
 class LiveEstimatePlot(_Stack):
     """Method 1's estimates, re-run on the motion so far, against elapsed time."""
 
@@ -115,11 +139,14 @@ class LiveEstimatePlot(_Stack):
 
     def __init__(self, parent=None):
         # a few points: no clipping, no thinning; a legend row names the axes
-        super().__init__(LIVE_TITLES, legend_columns=3, parent=parent)
+        super().__init__([None] * len(LIVE_LABELS), legend_columns=3, parent=parent)
         self.plots[-1].setLabel("bottom", "motion time", units="s")
-        for plot in self.plots:
-            plot.setLabel("left", "change to latest", units="%")
+        for plot, label in zip(self.plots, LIVE_LABELS, strict=True):
+            plot.setAxisItems({"left": SparseAxis("left")})  # short plots: labels overlapped
+            plot.setLabel("left", label)
             plot.getAxis("left").enableAutoSIPrefix(False)
+        align_left_axes(self.plots)
+        self.plots[0].getAxis("bottom").setStyle(showValues=False)  # one time axis: below
         self.curves = [[plot.plot(pen=pg.mkPen(AXIS_PENS[a], width=2), symbol="o",
                                   symbolSize=5, symbolPen=None, symbolBrush=AXIS_PENS[a])
                         for a in range(3)]
@@ -130,6 +157,9 @@ class LiveEstimatePlot(_Stack):
         self.waiting = QLabel(self.WAITING, wordWrap=True)
         self.waiting.setAlignment(Qt.AlignmentFlag.AlignCenter)
         self.layout().addWidget(self.waiting)
+        self.latest = QLabel(toolTip="\u0394G, \u0394B: each estimate's change to the latest "
+                             "one, in %; below the plots the latest values, x / y / z")
+        self.layout().addWidget(self.latest)
         self.reset()
 
     def reset(self) -> None:
@@ -138,9 +168,9 @@ class LiveEstimatePlot(_Stack):
         for curves in self.curves:
             for curve in curves:
                 curve.setData([], [])
-        for plot, title in zip(self.plots, LIVE_TITLES, strict=True):
-            plot.setTitle(title)
         self.layout_widget.hide()  # no empty 0..1 axes before the first estimate
+        self.latest.clear()
+        self.latest.hide()
         self.waiting.show()
 
     def add(self, elapsed_s: float, calibration) -> None:
@@ -152,14 +182,16 @@ class LiveEstimatePlot(_Stack):
         # Three axes hundreds of units apart make flat lines on one scale: each estimate is
         # drawn as its change to the latest one (in %), which shows it settle; the latest
         # values themselves are in the title.
-        for plot, curves, title, (key, _) in zip(self.plots, self.curves, LIVE_TITLES,
-                                                 PARAMETERS, strict=True):
+        texts = []
+        for curves, name, (key, _) in zip(self.curves, LIVE_NAMES, PARAMETERS, strict=True):
             values = np.array(self.values[key])
             latest = values[-1]
-            plot.setTitle(f"{title} = {' / '.join(f'{v:.1f}' for v in latest)}")
+            texts.append(f"{name} = {' / '.join(f'{v:.1f}' for v in latest)}")
             change = 100 * (values - latest) / np.where(np.abs(latest) > 0, np.abs(latest), 1)
             for axis, curve in enumerate(curves):
                 curve.setData(self.time, change[:, axis])
+        self.latest.setText("\n".join(texts))  # one line each: never wrapped over the plots
+        self.latest.show()
 
 
 def _swatch(colour, dashed: bool = False) -> QIcon:
@@ -266,11 +298,27 @@ class PosturePlot(QWidget):
         item.setCheckState(Qt.CheckState.Checked)
         self.series.addItem(item)
 
-    def for_print(self) -> None:
-        """Only the figures: no series list, no cursor (the report names the colours)."""
+    def for_print(self, font_px: int) -> None:
+        """Only the figures, on white, with ``font_px`` type: no series list, no cursor, no
+        title line (the report paints the legend and writes the caption)."""
         self.side_panel.hide()
+        self.title.hide()
         for line in self.cursors:
             line.hide()
+        self.layout_widget.setBackground("w")
+        font = QFont(self.font())
+        font.setPixelSize(font_px)
+        for plot, title in zip(self.plots, [f"{a} (deg)" for a in ANGLES]
+                               + ["heading error (deg)"], strict=True):
+            plot.setTitle(title, size=f"{font_px}px", color="k")
+            for name in ("left", "bottom"):
+                axis = plot.getAxis(name)
+                axis.setStyle(tickFont=font)
+                axis.setPen("k")
+                axis.setTextPen("k")
+                axis.label.setFont(font)
+        for curve in self.curves.get(figures.REFERENCE, ()):  # black on white, any theme
+            curve.setPen(pg.mkPen("k", width=2, style=Qt.PenStyle.DashLine))
 
     def shown(self) -> list[str]:
         """The ticked series, in list order."""
