@@ -1,6 +1,6 @@
 """The paper's methods through a MEMS gyro bias (issue 18, items 2 and 5).
 
-    python benchmarks/bench_gyro_bias.py [--quick]
+    python benchmarks/bench_gyro_bias.py [--quick] [--section N ...]
 
 Tables:
 1. simulated recordings, paper and hard scenarios, 0-2 deg/s of bias about a random axis, at
@@ -8,6 +8,9 @@ Tables:
    median direction error (deg) of methods 1 and 2 against the truth with the bias estimated
    and removed (as they run now) and without (the paper's model as printed), refusals, and the
    error of the estimated bias (deg/s, norm of estimated minus applied);
+   1b. random simulated worlds (benchmarks/_worlds.py: 6-60 s, 2-90 deg swing per axis, bias
+   0-2 deg/s per axis, soft iron 0-5 %, misalignment 0-3 deg, 50-200 Hz, two noise levels):
+   methods 1 and 2 with the bias removed and as printed, against the refined method;
 2. every real calibration recording in the shared data and its 20, 25 and 30 s cuts, with
    1.5 deg/s added to the gyro about x, y or z: refusals of methods 1 and 2, the direction
    difference to the same method on the recording without the added bias, and how well the
@@ -33,7 +36,7 @@ from dataclasses import replace
 
 import numpy as np
 from _data import shared_data_dir  # benchmarks/_data.py: the one data locator
-from _worlds import misalignment_deg, real_sources, real_worlds
+from _worlds import misalignment_deg, real_sources, real_worlds, simulated_world
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
@@ -122,6 +125,35 @@ def simulated(seeds: int, duration: float) -> None:
                               f"{errors:>16}", flush=True)
 
 
+def random_worlds(count: int) -> None:
+    print(f"\n1b. Random simulated worlds ({count}), median direction error (deg) vs truth: "
+          "median and worst over the worlds a method calibrated, refusals")
+    print(f"{'method':24}{'calibrated':>11}{'refused':>8}{'median':>8}{'worst':>8}")
+    errors = {name: [] for name in ("method 1", "method 1 as printed", "method 2",
+                                    "method 2 as printed", "refined")}
+    refused = dict.fromkeys(errors, 0)
+    motion_refused = 0
+    for seed in range(count):
+        world = simulated_world(seed)
+        try:
+            prepared = prepare(world.recording)
+        except CalibrationRefused:
+            motion_refused += 1
+            continue
+        for name in errors:
+            method = name.split()[-1] if "printed" not in name else name.split()[1]
+            variant = without_removal(prepared) if "printed" in name else prepared
+            result, _ = run(world.recording, method, variant)
+            if result is None:
+                refused[name] += 1
+            else:
+                errors[name].append(median_deg(result, world.truth))
+    for name, values in errors.items():
+        print(f"{name:24}{len(values):>11}{refused[name]:>8}{np.median(values):>8.2f}"
+              f"{np.max(values):>8.2f}")
+    print(f"({motion_refused} worlds refused up front by the motion check)")
+
+
 def with_added_bias(recording, axis: int):
     out = recording.slice(0)
     out.gyr = recording.gyr + np.radians(ADDED_DEG_S) * np.eye(3)[axis]
@@ -148,42 +180,46 @@ def real(starts: int, quick: bool) -> None:
         sources = sources[:2]
     print(f"\n2. Real calibration recordings ({len(sources)}) and their cuts "
           f"({', '.join(f'{c:.0f}' for c in CUTS_S)} s at {starts} starts within the motion), "
-          f"{ADDED_DEG_S} deg/s added about x, y or z (in turn)")
-    print(f"{'recording':42}{'cases':>6} {'method':9}{'refused':>8}{'diff to no added bias':>24}"
-          f"{'added bias found (deg/s)':>27}")
-    totals = {m: [0, 0] for m in PAPER}
+          f"{ADDED_DEG_S} deg/s added about x, y or z (in turn): refusals and median direction "
+          "difference (deg) to the same method without the added bias, median [worst]; "
+          "bias removed (as they run) and as printed")
+    print(f"{'recording':36}{'cases':>6} {'method':9}{'refused':>8}{'difference':>17}"
+          f"{'printed: refused':>17}{'difference':>17}{'added bias found':>18}")
+    totals = {(m, printed): 0 for m in PAPER for printed in (False, True)}
+    cases = 0
     for path in sources:
         recording = load_recording(path)
         variants = {"as recorded": recording, **cuts(recording, starts)}
-        diffs = {m: [] for m in PAPER}
-        refused = {m: 0 for m in PAPER}
-        found, cases = [], 0
-        for index, (name, variant) in enumerate(variants.items()):
+        cases += len(variants)
+        outcome = {key: ([], 0) for key in totals}
+        found = []
+        for index, variant in enumerate(variants.values()):
             axis = index % 3
-            base_prep = prepare(variant)
-            biased = with_added_bias(variant, axis)
+            base_prep, biased = prepare(variant), with_added_bias(variant, axis)
             prepared = prepare(biased)
             found.append(np.degrees(prepared.gyro_bias.rad_s - base_prep.gyro_bias.rad_s)[axis])
-            cases += 1
-            for m in PAPER:
-                base, _ = run(variant, m, base_prep)
-                result, why = run(biased, m, prepared)
-                refused[m] += result is None
-                if why:
-                    print(f"   refused: {path.name} {name} +x/y/z {axis} method {m}: {why}")
+            for (m, printed), (diffs, refused) in outcome.items():
+                before, after = ((without_removal(base_prep), without_removal(prepared))
+                                 if printed else (base_prep, prepared))
+                base, _ = run(variant, m, before)
+                result, _ = run(biased, m, after)
                 if result and base:
-                    diffs[m].append(float(np.median(angle_between_deg(
+                    diffs.append(float(np.median(angle_between_deg(
                         result.apply(variant.mag), base.apply(variant.mag)))))
+                outcome[m, printed] = (diffs, refused + (result is None))
         for m in PAPER:
-            totals[m][0] += cases
-            totals[m][1] += refused[m]
-            spread = (f"{np.median(diffs[m]):.3f} [{np.max(diffs[m]):.3f}]" if diffs[m]
-                      else "-")
-            print(f"{path.name.removesuffix('.csv.gz'):42}{cases:>6} method {m} {refused[m]:>8}"
-                  f"{spread:>24}{np.min(found):>13.3f} - {np.max(found):.3f}", flush=True)
+            cells = []
+            for printed in (False, True):
+                diffs, refused = outcome[m, printed]
+                totals[m, printed] += refused
+                shown = f"{np.median(diffs):.3f} [{np.max(diffs):.3f}]" if diffs else "-"
+                cells.append(f"{refused:>8}{shown:>17}" if not printed else
+                             f"{refused:>17}{shown:>17}")
+            print(f"{path.name.removesuffix('.csv.gz'):36}{len(variants):>6} method {m} "
+                  f"{cells[0]}{cells[1]}{np.min(found):>11.3f} - {np.max(found):.3f}", flush=True)
     for m in PAPER:
-        print(f"method {m}: {totals[m][1]} refusals in {totals[m][0]} real recordings and cuts "
-              f"with {ADDED_DEG_S} deg/s added")
+        print(f"method {m}: {totals[m, False]} refusals in {cases} real recordings and cuts with "
+              f"{ADDED_DEG_S} deg/s added (as printed: {totals[m, True]})")
 
 
 def model_floor_deg(truth: Calibration) -> float:
@@ -267,13 +303,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
                         help="1 seed of 20 s, 2 real recordings, 6 distorted copies")
+    parser.add_argument("--section", nargs="*", choices=("1", "1b", "2", "3", "4"),
+                        help="run only these tables")
     args = parser.parse_args()
+    wanted = set(args.section or ("1", "1b", "2", "3", "4"))
     started = time.perf_counter()
-    simulated(1 if args.quick else 3, 20.0 if args.quick else 40.0)
+    if "1" in wanted:
+        simulated(1 if args.quick else 3, 20.0 if args.quick else 40.0)
+    if "1b" in wanted:
+        random_worlds(8 if args.quick else 40)
     if shared_data_dir().is_dir():
-        real(1 if args.quick else 2, args.quick)
-        distorted(1 if args.quick else 2, args.quick)
-        rest_at_the_ends()
+        if "2" in wanted:
+            real(1 if args.quick else 2, args.quick)
+        if "3" in wanted:
+            distorted(1 if args.quick else 2, args.quick)
+        if "4" in wanted:
+            rest_at_the_ends()
     else:
         print(f"\nreal recordings not found at {shared_data_dir()} (set MAGCAL_SHARED_DATA)",
               file=sys.stderr)
