@@ -61,10 +61,6 @@ class Consistency:
                 "gyro_bias_rad_s": self.gyro_bias_rad_s.tolist(), "lag_s": self.lag_s,
                 "inconsistency_deg": self.inconsistency_deg, "windows": self.windows}
 
-    def corrected(self, field: np.ndarray) -> np.ndarray:
-        """A calibrated field (rows) as the gyro says it should be."""
-        return field @ self.correction.T + self.offset
-
 
 def gyro_consistency(recording: Recording, calibration: Calibration) -> Consistency | None:
     """The gyro's view of ``calibration`` on ``recording``; None when the recording has too
