@@ -16,6 +16,7 @@ from .errors import InputError
 from .guidance import SEGMENTS, SIDED_SEGMENTS, Guidance
 from .outputs import safe_name
 from .recording import recording_stem
+from .segments import column_label
 from .session import VERDICT_RANK, Session, refusal_of, write_set
 
 #: The order the operator walks through the body: proximal to distal, legs first (a lab
@@ -49,6 +50,12 @@ class SetMember:
     def segment_label(self) -> str:
         """``left thigh``; axial segments have no side (CONTRACTS.md 2's ``segment``)."""
         return f"{self.side} {self.segment}" if self.side else self.segment
+
+    @property
+    def body(self) -> str:
+        """The segment by OpenSim's body name (``femur_l``; :func:`magcal.segments.
+        column_label`): what recordings and ``set.json`` name it, for OpenSense."""
+        return column_label(self.segment_label)
 
 
 def default_members(count: int, unit_ids: list[str] | None = None) -> list[SetMember]:
@@ -167,7 +174,7 @@ def set_entries(outcomes: list[UnitOutcome], profile_names: dict[int, str],
         result = outcome.shown_result
         method = result.info.name if result else None
         entries.append({
-            "unit_id": outcome.member.unit_id, "segment": outcome.member.segment_label,
+            "unit_id": outcome.member.unit_id, "segment": outcome.member.body,
             "method": method, "recording": str(outcome.recording or ""),
             "profile": profile_names.get(index), "verdict": result.verdict if result else None,
             "refused": None if index in profile_names else (outcome.cause or "not exported"),

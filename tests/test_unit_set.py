@@ -95,8 +95,7 @@ def outcomes(data_dir, tmp_path_factory):
                SetMember("SIM-0005", "thigh", "right")]
     result = []
     for member, path in zip(members, paths, strict=True):
-        session = Session.open(path, {"unit_id": member.unit_id,
-                                      "segment": member.segment_label})
+        session = Session.open(path, {"unit_id": member.unit_id, "segment": member.body})
         result.append(UnitOutcome(member, Path(path), session.run(["1", "ellipsoid"])))
     return result
 
@@ -111,7 +110,7 @@ def test_export_writes_each_good_unit_and_names_the_refused_one(outcomes, tmp_pa
     assert on_disk["subject"] == {"athlete_id": "A017"}
     entries = on_disk["profiles"]
     assert [e["unit_id"] for e in entries] == ["PHONE", "SIM-0004", "SIM-0005"]
-    assert [e["segment"] for e in entries] == ["left forearm", "pelvis", "right thigh"]
+    assert [e["segment"] for e in entries] == ["radius_l", "pelvis", "femur_r"]  # OpenSim's
     assert [e["recording"] for e in entries] == [REAL, "SIM-0004.csv", "SIM-0005.csv"]
     assert entries[2]["profile"] is None and entries[2]["refused"] == outcomes[2].cause
     assert sorted(p.name for p in (tmp_path / "set").iterdir()) == [

@@ -157,8 +157,7 @@ class ScreenshotDrive:
     def _session(self) -> bool:
         page = self.window.session_page
         page.athlete.setText("A017")
-        page.segment.setCurrentText("forearm")
-        page.side.setCurrentText("right")
+        page.segment.set_segment("forearm", "right")
         if not page.unit_id.text():
             page.unit_id.setText("SIM-0001")
         self.shot("session")

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from magcal.calibration import METHOD_IDS, Calibration, calibrate, method_info
+from magcal.device import Detection, detect
 from magcal.errors import CalibrationRefused
 from magcal.guidance import Guidance, assess
 from magcal.recording import Recording, load_recording
@@ -17,6 +18,13 @@ from magcal.simulate import SimulationConfig, simulate
 from magcal.validation import ValidationReport
 
 REPLAY_HZ = 30.0  # orientation frames kept for the 3D replay
+
+
+def detect_unit(port: str, progress, cancelled) -> Detection:
+    """What answers on ``port`` (that port only: :func:`magcal.device.detect` tries the
+    handshakes and listens for the streaming protocols there); seconds of waiting, so a job."""
+    progress(0, f"asking the unit on {port}")
+    return detect(port)
 
 
 def method_label(method: str) -> str:

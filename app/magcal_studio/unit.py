@@ -3,7 +3,13 @@
 :class:`UnitController` owns one :class:`magcal.device.acquisition.Acquisition` (whose reader
 thread alone touches the port) and polls it on a timer: device events become Qt signals, and
 new samples are appended to the session being recorded. Nothing here blocks: the acquisition's
-public calls return within a read timeout.
+public calls return within a read timeout, and a unit with a connect handshake (an MTi, a
+Shimmer3) is asked by the acquisition's reader thread, never by the GUI thread: ``connected``
+comes once it answered, ``disconnected`` with the acquisition's message when it did not.
+
+Protocols are shown by device name (:data:`magcal.device.PROTOCOL_LABELS`), with the baud rate
+where the unit needs it (the units asked over a serial line; a lab unit's USB serial port
+ignores it).
 """
 
 from __future__ import annotations
@@ -14,7 +20,15 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import QObject, QTimer, Signal
 
-from magcal.device import Acquisition, AcquisitionStats, Samples, sensor_for_protocol
+from magcal.device import (
+    PROTOCOL_INFO,
+    PROTOCOL_LABELS,
+    PROTOCOLS,
+    Acquisition,
+    AcquisitionStats,
+    Samples,
+    sensor_for_protocol,
+)
 from magcal.errors import InputError
 from magcal.recording import Recording
 from magcal.sensors import SensorDescription
@@ -22,6 +36,25 @@ from magcal.sensors import SensorDescription
 log = logging.getLogger("magcal_studio")
 SIMULATED = "simulated"  # the port id of the built-in simulated unit
 POLL_MS = 30
+
+
+def protocol_text(protocol: str) -> str:
+    """"Xsens / Movella MTi (Xbus, MTData2), 115200 baud": the name people know the unit by,
+    and the baud rate where it matters (units with a connect handshake)."""
+    info = PROTOCOL_INFO[protocol]
+    baud = f", {info.baudrate} baud" if info.handshake else ""
+    return f"{PROTOCOL_LABELS[protocol]}{baud}"
+
+
+def protocol_choices() -> list[tuple[str, str]]:
+    """(protocol, text) for every protocol field."""
+    return [(protocol, protocol_text(protocol)) for protocol in PROTOCOLS]
+
+
+def open_unit(port: str, protocol: str, sensor: SensorDescription | None = None
+              ) -> Acquisition:
+    """The acquisition of a real unit on ``port`` (not started), at its protocol's baud rate."""
+    return Acquisition(port, protocol, sensor)
 
 
 class SessionBuffer:
@@ -55,6 +88,7 @@ class UnitController(QObject):
     disconnected = Signal(str)    # message naming the cause and the remedy
     stopped = Signal()
     error = Signal(str)
+    handshake = Signal(str)       # a step of the unit's connect handshake (it answered...)
 
     def __init__(self, parent: QObject | None = None, *, time_scale: float = 1.0,
                  simulated_rate_hz: float | None = None, unit_options: dict | None = None):
@@ -90,7 +124,7 @@ class UnitController(QObject):
         if port == SIMULATED:
             acq = self._simulated(protocol, sensor)
         else:
-            acq = Acquisition(port, protocol, sensor)
+            acq = open_unit(port, protocol, sensor)
         try:
             acq.start()
         except InputError:
@@ -175,9 +209,11 @@ class UnitController(QObject):
             log.info("unit %s: %s", event.kind, event.message)
             if event.kind == "connected":
                 self.connected.emit(event.message)
-            elif event.kind == "disconnected":
+            elif event.kind in ("disconnected", "failed"):  # gone, or no answer to the handshake
                 self.recording_path = None  # the writer closed the file with everything in it
                 self.disconnected.emit(event.message)
+            elif event.kind == "handshake":
+                self.handshake.emit(event.message)
             elif event.kind == "stopped":
                 self.stopped.emit()
             else:

@@ -22,7 +22,7 @@ def start_session(window, qtbot, athlete="A017", segment="forearm"):
     window.next_button.click()
     assert window.stack.currentWidget() is window.session_page
     window.session_page.athlete.setText(athlete)
-    window.session_page.segment.setCurrentText(segment)
+    window.session_page.segment.set_segment(segment, "left")
     window.next_button.click()
     assert window.stack.currentWidget() is window.still_page
     qtbot.waitUntil(lambda: window.stack.currentWidget() is window.motion_page, timeout=15000)
@@ -47,8 +47,7 @@ def test_guided_calibration_exports_the_profile_calibrate_gives(make_window, qtb
     qtbot.waitUntil(lambda: window.context.unit.stats().samples > 50, timeout=10000)
     window.next_button.click()
     window.session_page.athlete.setText("A017")
-    window.session_page.segment.setCurrentText("forearm")
-    window.session_page.side.setCurrentText("right")
+    window.session_page.segment.set_segment("forearm", "right")
     screenshot(window, "2-session")
     window.next_button.click()
     screenshot(window, "3-still")
@@ -86,7 +85,7 @@ def test_guided_calibration_exports_the_profile_calibrate_gives(make_window, qtb
     saved = load_recording(window.context.unit.last_recording)
     for path in paths:
         doc = read_profile(path)  # validates against the schema
-        assert doc["subject"] == {"athlete_id": "A017", "segment": "right forearm",
+        assert doc["subject"] == {"athlete_id": "A017", "segment": "radius_r",
                                   "side": "right"}
         assert doc["sensor"]["unit_id"] == "SIM-0001"
         method = next(m for m, cal in results.result.calibrations.items()

@@ -266,7 +266,7 @@ def test_a_unit_that_says_it_is_another_one_is_named_on_its_card(make_set_window
     connect(window, qtbot)
     card = window.live.cards[1]
     qtbot.waitUntil(lambda: "says it is SIM-0099" in card.title(), timeout=CONNECT_TIMEOUT_MS)
-    assert card.title().startswith("SIM-0002: left thigh")
+    assert card.title().startswith("SIM-0002: femur_l (left thigh)")
     assert window.live.cards[0].title() == "SIM-0001: pelvis"
 
 

@@ -1,4 +1,10 @@
-"""Step 1: choose and connect the sensor unit; live plots with rate and error badges."""
+"""Step 1: choose and connect the sensor unit; live plots with rate and error badges.
+
+One flow for any unit: the port, then the unit by its device name (the baud rate where it
+matters), or "Detect", which asks the unit on the chosen port (that port only, on a worker
+thread) which protocol it speaks and picks it. The simulated unit emulates any of them (an
+MTi answers its handshake as the device does). Connecting a unit with a handshake returns at
+once: the reader thread asks it, and the state badge says "connecting" until it answered."""
 
 from __future__ import annotations
 
@@ -6,18 +12,38 @@ from PySide6.QtCore import QTimer
 from PySide6.QtWidgets import QComboBox, QFormLayout, QHBoxLayout, QLabel, QPushButton, QToolButton
 from serial.tools import list_ports
 
-from magcal.device import PROTOCOLS
+from magcal.device import sensor_for_protocol
 from magcal.errors import InputError
 from magcal.sensors import DEFAULT_SENSOR, available_sensors, load_sensor
 
-from .. import settings
-from ..unit import SIMULATED
+from .. import settings, tasks
+from ..unit import SIMULATED, protocol_choices
 from ..widgets.badge import Badge
 from ..widgets.live_plots import LivePlots
 from .base import Page
 
 SIMULATED_LABEL = "Simulated sensor unit (built in)"
 STATS_MS = 250
+
+
+class ProtocolField(QComboBox):
+    """The unit's protocol, listed by device name; :meth:`protocol` is the protocol's id."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        for protocol, text in protocol_choices():
+            self.addItem(text, protocol)
+        self.setSizeAdjustPolicy(QComboBox.SizeAdjustPolicy.AdjustToMinimumContentsLengthWithIcon)
+        self.setMinimumContentsLength(24)  # a table cell elides the longest names; the list not
+        self.setToolTip("What the unit speaks: its maker's protocol (or Detect finds it)")
+
+    def protocol(self) -> str:
+        return self.currentData()
+
+    def set_protocol(self, protocol: str) -> None:
+        index = self.findData(protocol)
+        if index >= 0:
+            self.setCurrentIndex(index)
 
 
 class ConnectPage(Page):
@@ -30,8 +56,12 @@ class ConnectPage(Page):
         self.port.lineEdit().setPlaceholderText("/dev/ttyUSB0, COM3, socket://host:port ...")
         rescan = QToolButton(text="Rescan", toolTip="Look for serial ports again")
         rescan.clicked.connect(self.scan_ports)
-        self.protocol = QComboBox()
-        self.protocol.addItems(PROTOCOLS)
+        self.detect_button = QToolButton(text="Detect", toolTip="Ask the unit on this port "
+                                         "which protocol it speaks (no other port is touched)")
+        self.detect_button.clicked.connect(self.detect)
+        self._detect_job = None
+        self.protocol = ProtocolField()
+        self.protocol.currentIndexChanged.connect(self._protocol_chosen)
         self.sensor = QComboBox()
         self.sensor.addItems(available_sensors())
         self.sensor.setCurrentText(DEFAULT_SENSOR)
@@ -39,15 +69,17 @@ class ConnectPage(Page):
         self.connect_button = QPushButton("&Connect", default=True)
         self.connect_button.clicked.connect(self.toggle_connection)
         self.state = Badge("disconnected", widest="not connected")
+        self.found = QLabel(wordWrap=True)  # what Detect found, what the handshake said
         self.rate = Badge("rate -", widest="0000 Hz")
         self.errors = Badge("errors 0", widest="errors 00000")
         self.samples = Badge("samples 0", widest="samples 00000000")
         port_row = QHBoxLayout()
         port_row.addWidget(self.port, 1)
         port_row.addWidget(rescan)
+        port_row.addWidget(self.detect_button)
         form = QFormLayout()
         form.addRow("Port", port_row)
-        form.addRow("Protocol", self.protocol)
+        form.addRow("Sensor unit", self.protocol)
         form.addRow("Sensor description", self.sensor)
         badges = QHBoxLayout()
         for widget in (self.connect_button, self.state, self.samples, self.rate, self.errors):
@@ -57,6 +89,7 @@ class ConnectPage(Page):
         badges.addWidget(QLabel("Plot the last"))
         badges.addWidget(self.plots.window)
         self.body.addLayout(form)
+        self.body.addWidget(self.found)
         self.body.addLayout(badges)
         self.body.addWidget(self.plots, 1)
         self._stats_timer = QTimer(self, interval=STATS_MS, timeout=self.show_stats)
@@ -65,6 +98,7 @@ class ConnectPage(Page):
         unit.connected.connect(self._on_connected)
         unit.disconnected.connect(self._on_disconnected)
         unit.stopped.connect(self._on_stopped)
+        unit.handshake.connect(self.found.setText)
         self._sensor_chosen(self.sensor.currentText())
         self.scan_ports()
 
@@ -94,7 +128,53 @@ class ConnectPage(Page):
         self.port.setCurrentIndex(self.port.findData(SIMULATED))
 
     def _sensor_chosen(self, sensor_id: str) -> None:
-        self.protocol.setCurrentText(load_sensor(sensor_id).protocol)
+        self.protocol.set_protocol(load_sensor(sensor_id).protocol)
+
+    def _protocol_chosen(self) -> None:
+        """The sensor description follows the unit chosen (when it was another unit's)."""
+        protocol = self.protocol.protocol()
+        if load_sensor(self.sensor.currentText()).protocol != protocol:
+            self.sensor.setCurrentText(sensor_for_protocol(protocol).id)
+
+    # -- detection ----------------------------------------------------------------------------
+    def detect(self) -> None:
+        """Ask the unit on the chosen port, on a worker thread; the answer picks the unit."""
+        port = self.selected_port()
+        problem = ("the simulated unit speaks whichever unit you choose: pick one in the list"
+                   if port == SIMULATED else
+                   "no port chosen: pick one, or type a device path" if not port else
+                   "the unit is connected on this port: disconnect it first"
+                   if self.context.unit.is_connected and self.context.unit.port == port else "")
+        if problem:
+            self.context.messages.show_message(problem, "warn")
+            return
+        self.detect_button.setEnabled(False)
+        self.found.setText(f"Asking the unit on {port}...")
+        self._detect_job = self.context.jobs.start(
+            tasks.detect_unit, port,
+            on={"finished": self._detected,
+                "failed": lambda message: self._detect_failed(message),
+                "done": self._detect_done})
+
+    def _detected(self, detection) -> None:
+        self.found.setText(detection.message)
+        if detection.protocol:
+            self.protocol.set_protocol(detection.protocol)
+            self.context.messages.hide()
+        else:
+            self.context.messages.show_message(detection.message, "warn")
+
+    def _detect_failed(self, message: str) -> None:
+        self.found.setText("")
+        self.context.messages.show_message(message, "error")
+
+    def _detect_done(self) -> None:
+        self._detect_job = None
+        self.detect_button.setEnabled(True)
+
+    @property
+    def detecting(self) -> bool:
+        return self._detect_job is not None
 
     # -- connection ---------------------------------------------------------------------------
     def toggle_connection(self) -> None:
@@ -109,12 +189,14 @@ class ConnectPage(Page):
                                                "or choose the simulated unit", "warn")
             return
         try:
-            self.context.unit.connect_unit(port, self.protocol.currentText(),
+            self.context.unit.connect_unit(port, self.protocol.protocol(),
                                            load_sensor(self.sensor.currentText()))
         except InputError as exc:
             self.state.set("not connected", "error")
             self.context.messages.show_message(str(exc), "error")
             return
+        self.state.set("connecting", "warn")  # until the unit answered (its handshake)
+        self.connect_button.setText("&Disconnect")
         settings.remember_port(port)
 
     def _on_connected(self, message: str) -> None:
@@ -146,4 +228,6 @@ class ConnectPage(Page):
                                f"{stats.overruns}")
 
     def ready_to_leave(self) -> str:
-        return "" if self.context.unit.is_connected else "connect a sensor unit first"
+        if not self.context.unit.is_connected:
+            return "connect a sensor unit first"
+        return "wait until the unit answered" if self.state.text() == "connecting" else ""

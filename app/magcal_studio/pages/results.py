@@ -157,6 +157,7 @@ class ResultsPage(Page):
         self._fill_quality(result)
         self.convergence.show_histories(labels)
         self.figures = None
+        self.orientation.set_segment(self.context.session.body)
         self.show_report(result.report)
 
     def show_report(self, report) -> None:

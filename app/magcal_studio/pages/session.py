@@ -4,14 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from PySide6.QtWidgets import QComboBox, QFormLayout, QHBoxLayout, QLineEdit
+from PySide6.QtWidgets import QFormLayout, QHBoxLayout, QLineEdit
 
-from magcal.guidance import SEGMENTS, SIDED_SEGMENTS
+from magcal.guidance import SIDED_SEGMENTS
 
-from ..widgets.segment_picture import SegmentPicture
+from ..widgets.segment_picture import SegmentField, SegmentPicture, athlete_words, body_name
 from .base import Page
-
-SIDES = ("left", "right")
 
 
 @dataclass
@@ -23,11 +21,20 @@ class SessionDetails:
 
     @property
     def segment_label(self) -> str:
-        """``left forearm``; axial segments have no side."""
-        return f"{self.side} {self.segment}" if self.segment in SIDED_SEGMENTS else self.segment
+        """``left forearm`` (the operator's words); axial segments have no side."""
+        return athlete_words(self.segment, self.side)
+
+    @property
+    def body(self) -> str:
+        """``radius_l``: the OpenSim body name written into the recording's ``# segment:``."""
+        return body_name(self.segment, self.side)
+
+    @property
+    def sided(self) -> bool:
+        return self.segment in SIDED_SEGMENTS
 
     def subject(self) -> dict:
-        return {"athlete_id": self.athlete_id, "segment": self.segment_label}
+        return {"athlete_id": self.athlete_id, "segment": self.body}
 
 
 class SessionPage(Page):
@@ -35,27 +42,23 @@ class SessionPage(Page):
 
     def __init__(self, context, parent=None):
         super().__init__(context, parent)
-        self.say("Enter the athlete id, the body segment the sensor is strapped to, and the "
-                 "id written on the sensor unit.")
+        self.say("Enter the athlete id, the body segment the sensor is strapped to (by the "
+                 "name OpenSim's models give it), and the id written on the sensor unit.")
         self.athlete = QLineEdit(placeholderText="e.g. A017")
-        self.segment = QComboBox()
-        self.segment.addItems(SEGMENTS)
-        self.segment.setCurrentText(context.session.segment)
-        self.side = QComboBox()
-        self.side.addItems(SIDES)
+        self.segment = SegmentField()
+        self.segment.set_segment(context.session.segment, context.session.side)
         self.unit_id = QLineEdit(placeholderText="e.g. IMU-07")
         form = QFormLayout()
         form.addRow("Athlete id", self.athlete)
         form.addRow("Body segment", self.segment)
-        form.addRow("Side", self.side)
         form.addRow("Sensor unit id", self.unit_id)
         self.picture = SegmentPicture()
         row = QHBoxLayout()
         row.addLayout(form, 1)
         row.addWidget(self.picture, 1)
         self.body.addLayout(row, 1)
-        for signal in (self.athlete.textChanged, self.segment.currentTextChanged,
-                       self.side.currentTextChanged, self.unit_id.textChanged):
+        for signal in (self.athlete.textChanged, self.segment.currentIndexChanged,
+                       self.unit_id.textChanged):
             signal.connect(self._update)
         self._update()
 
@@ -67,12 +70,10 @@ class SessionPage(Page):
     def _update(self) -> None:
         details = self.context.session
         details.athlete_id = self.athlete.text().strip()
-        details.segment = self.segment.currentText()
-        details.side = self.side.currentText()
+        segment, side = self.segment.segment_and_side()
+        details.segment, details.side = segment, side or details.side  # the side stays put
         details.unit_id = self.unit_id.text().strip()
-        self.side.setEnabled(details.segment in SIDED_SEGMENTS)
-        self.picture.set_segment(details.segment,
-                                 details.side if details.segment in SIDED_SEGMENTS else "")
+        self.picture.set_segment(details.segment, details.side if details.sided else "")
 
     def ready_to_leave(self) -> str:
         missing = [name for name, value in (("athlete id", self.context.session.athlete_id),

@@ -46,16 +46,14 @@ class StillPage(Page):
         try:
             unit.start_recording(new_recording_path(details.unit_id),
                                  {"unit_id": details.unit_id, "athlete_id": details.athlete_id,
-                                  "segment": details.segment_label,
-                                  "side": details.side if details.segment_label != details.segment
-                                  else "",
+                                  "segment": details.body,  # OpenSim's name: femur_l
+                                  "side": details.side if details.sided else "",
                                   "model": getattr(unit.sensor, "model", ""),
                                   "mag_unit": getattr(unit.sensor, "mag_unit", "")})
         except InputError as exc:
             self.context.messages.show_message(str(exc), "error")
             return
-        self.picture.set_segment(details.segment, details.side
-                                 if details.segment_label != details.segment else "")
+        self.picture.set_segment(details.segment, details.side if details.sided else "")
         self.say(self._hold_still(details.segment_label))
         self.progress.setValue(0)
         self._timer.start()

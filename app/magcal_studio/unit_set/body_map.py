@@ -1,5 +1,7 @@
 """The body map of a set: every segment with a unit on it drawn in its state's colour and
 labelled with the unit's id; clicking a segment assigns it (:attr:`BodyMap.segment_clicked`).
+Segments are named as OpenSim's models name them, with the operator's words beside them
+("femur_l \u2014 left thigh"): under the pointer (tooltip) and for the selected unit's segment.
 
 Reuses the athlete pictogram of :class:`magcal_studio.widgets.segment_picture.SegmentPicture`
 (same bones, same palette colours), so it follows dark and light themes.
@@ -9,12 +11,20 @@ from __future__ import annotations
 
 import math
 
-from PySide6.QtCore import QPointF, QRectF, Qt, Signal
+from PySide6.QtCore import QPointF, QRect, QRectF, Qt, Signal
 from PySide6.QtGui import QFontMetrics, QPainter, QPalette, QPen
 
-from ..widgets.segment_picture import HEAD_CENTRE, HEAD_RADIUS, SegmentPicture
+from ..widgets.segment_picture import (
+    HEAD_CENTRE,
+    HEAD_RADIUS,
+    SegmentPicture,
+    athlete_words,
+    body_name,
+)
 from ..widgets.theme import palette_colour, state_colour
 
+CAPTION_FLAGS = Qt.AlignmentFlag.AlignCenter | Qt.TextFlag.TextWordWrap
+CLICK_HINT = "Click a segment to strap the selected unit to it"
 SCALE = 0.75  # the pictogram's height to width ratio (as SegmentPicture draws it)
 
 
@@ -26,7 +36,8 @@ class BodyMap(SegmentPicture):
         self.marks: dict[tuple[str, str], tuple[str, str]] = {}  # (segment, side) -> id, state
         self.current: tuple[str, str] | None = None  # the selected unit's segment
         self.setMinimumSize(220, 300)
-        self.setToolTip("Click a segment to strap the selected unit to it")
+        self.setMouseTracking(True)  # the tooltip names the segment under the pointer
+        self.setToolTip(CLICK_HINT)
 
     def set_marks(self, marks: dict[tuple[str, str], tuple[str, str]],
                   current: tuple[str, str] | None = None) -> None:
@@ -35,9 +46,20 @@ class BodyMap(SegmentPicture):
         self.update()
 
     # -- geometry -----------------------------------------------------------------------------
+    def _caption(self) -> str:
+        lines = ["athlete seen from the front"]
+        return "\n".join(lines + [segment_name(*self.current)] if self.current else lines)
+
+    def _footer(self) -> int:
+        """Room under the athlete for the caption, wrapped to the map's width."""
+        box = self.fontMetrics().boundingRect(QRect(0, 0, self.width(), 1000), CAPTION_FLAGS,
+                                              self._caption())
+        return box.height() + 4
+
     def _frame(self) -> tuple[float, QPointF]:
-        size = min(self.width(), (self.height() - 24) * SCALE)
-        origin = QPointF(self.width() / 2, (self.height() - 24 - size / SCALE) / 2)
+        room = self.height() - self._footer()
+        size = min(self.width(), room * SCALE)
+        origin = QPointF(self.width() / 2, (room - size / SCALE) / 2)
         return size, origin
 
     def _point(self, xy) -> QPointF:
@@ -63,6 +85,11 @@ class BodyMap(SegmentPicture):
             if distance < best_distance:
                 best, best_distance = (name, side), distance
         return best
+
+    def mouseMoveEvent(self, event) -> None:
+        hit = self.segment_at(event.position())
+        self.setToolTip(f"{segment_name(*hit)}: click to strap the selected unit to it"
+                        if hit else CLICK_HINT)
 
     def mousePressEvent(self, event) -> None:
         hit = self.segment_at(event.position())
@@ -97,8 +124,9 @@ class BodyMap(SegmentPicture):
         metrics = QFontMetrics(painter.font())
         for label, side, a, b in labels:
             self._label(painter, metrics, label, side, a, b)
-        painter.drawText(QRectF(0, self.height() - 22, self.width(), 20),
-                         Qt.AlignmentFlag.AlignCenter, "athlete seen from the front")
+        footer = self._footer()
+        painter.drawText(QRectF(0, self.height() - footer, self.width(), footer),
+                         CAPTION_FLAGS, self._caption())
         painter.end()
 
     def _draw(self, painter: QPainter, name: str, a: QPointF, b: QPointF, size: float) -> None:
@@ -121,6 +149,12 @@ class BodyMap(SegmentPicture):
         rect = QRectF(x, centre.y() - metrics.height() / 2, width, metrics.height())
         painter.fillRect(rect, palette_colour(QPalette.ColorRole.Base))
         painter.drawText(rect, Qt.AlignmentFlag.AlignCenter, label)
+
+
+def segment_name(segment: str, side: str) -> str:
+    """"femur_l \u2014 left thigh"; the head has no OpenSim body: just "head"."""
+    name, words = body_name(segment, side), athlete_words(segment, side)
+    return name if name == words else f"{name} \u2014 {words}"
 
 
 def _distance_to_segment(p: QPointF, a: QPointF, b: QPointF) -> float:

@@ -4,7 +4,10 @@
 (each with its own reader thread: the only code touching that port) and polls them all on one
 timer: new samples go to the unit's in-memory session while it records, device events become
 the :attr:`UnitSetController.changed` signal. A unit that goes away never stops the others;
-its streamed recording is closed with everything it received.
+its streamed recording is closed with everything it received, and :meth:`UnitSetController.
+reconnect` connects it again (it records into a new file while the set records) without
+touching the others. Each unit speaks its own protocol (a set may mix an MTi, a Shimmer3 and
+lab units).
 
 Simulated units (port ``simulated``) are emulated units, one per seed, each on its own pty
 (or loopback socket where ptys are missing, see :mod:`magcal.device.emulator`).
@@ -25,7 +28,7 @@ from magcal.errors import InputError
 from magcal.outputs import safe_name
 from magcal.unit_set import SetMember
 
-from ..unit import SIMULATED
+from ..unit import SIMULATED, open_unit
 from .buffer import LiveBuffer
 
 log = logging.getLogger("magcal_studio")
@@ -37,6 +40,7 @@ class LiveUnit:
     """The run-time state of one member: its acquisition and what it recorded."""
 
     member: SetMember
+    protocol: str = "binary-v1"
     seed: int = 0                       # simulated units only
     options: dict = field(default_factory=dict)  # EmulatedUnit options (tests: unplug_after)
     acquisition: Acquisition | None = None
@@ -85,17 +89,20 @@ class UnitSetController(QObject):
         self.time_scale = time_scale
         self.simulated_rate_hz = simulated_rate_hz
         self.units: list[LiveUnit] = []
+        self.folder: Path | None = None     # where the set records, while it does
+        self.athlete_id = ""
         self._stopping: list[threading.Thread] = []
         self._timer = QTimer(self, interval=POLL_MS, timeout=self.poll)
 
-    def set_members(self, members: list[SetMember], options: dict[int, dict] | None = None
-                    ) -> None:
+    def set_members(self, members: list[SetMember], options: dict[int, dict] | None = None,
+                    protocols: list[str] | None = None) -> None:
         """The units of the set (disconnects the previous ones); ``options`` per index go to a
-        simulated unit's emulator."""
+        simulated unit's emulator; ``protocols`` per unit (default: the controller's)."""
         self.disconnect_all()
         options = options or {}
-        self.units = [LiveUnit(m, seed=i + 1, options=dict(options.get(i, {})))
-                      for i, m in enumerate(members)]
+        protocols = protocols or [self.protocol] * len(members)
+        self.units = [LiveUnit(m, protocol, seed=i + 1, options=dict(options.get(i, {})))
+                      for i, (m, protocol) in enumerate(zip(members, protocols, strict=True))]
 
     # -- connection ---------------------------------------------------------------------------
     def connect_all(self) -> list[str]:
@@ -115,13 +122,13 @@ class UnitSetController(QObject):
 
     def _connect(self, unit: LiveUnit) -> None:
         if unit.simulated:
-            sensor = sensor_for_protocol(self.protocol)
+            sensor = sensor_for_protocol(unit.protocol)
             options = {"seed": unit.seed, "unit_id": unit.member.unit_id, **unit.options}
             acq = Acquisition.simulated(
-                self.protocol, self.simulated_rate_hz or sensor.rate_hz, sensor=sensor,
+                unit.protocol, self.simulated_rate_hz or sensor.rate_hz, sensor=sensor,
                 time_scale=self.time_scale, **options)
         else:
-            acq = Acquisition(unit.member.port, self.protocol)
+            acq = open_unit(unit.member.port, unit.protocol)
         try:
             acq.start()
         except InputError:
@@ -137,6 +144,23 @@ class UnitSetController(QObject):
             self._connect(unit)
         except InputError as exc:
             unit.state, unit.message = "error", str(exc)
+        self.changed.emit(index)
+
+    def reconnect(self, index: int) -> None:
+        """Connect one unit again (cable or power back), the others untouched. While the set
+        records, the unit records again, into a new file (the one it wrote is kept) with a
+        new live analysis: a calibration needs one unbroken motion."""
+        unit = self.units[index]
+        self._stop_unit(unit)
+        unit.options.pop("unplug_after", None)  # a simulated unit's cable is back in
+        try:
+            self._connect(unit)
+        except InputError as exc:
+            unit.state, unit.message = "error", str(exc)
+        else:
+            if self.folder is not None:
+                self._record(unit)
+        self._timer.start()
         self.changed.emit(index)
 
     def disconnect_all(self) -> None:
@@ -174,25 +198,36 @@ class UnitSetController(QObject):
     def start_recording(self, folder: Path, athlete_id: str = "") -> None:
         """Every connected unit streams to ``folder/<unit_id>.csv`` from now on, with its
         unit id, segment and the athlete in the file's metadata lines; a simulated unit starts
-        its motion again, just before its recording starts."""
+        its motion again, just before its recording starts. The segment is written by OpenSim's
+        body name (``femur_l``), so that OpenSense places each column on its body."""
         folder.mkdir(parents=True, exist_ok=True)
+        self.folder, self.athlete_id = folder, athlete_id
         for index, unit in enumerate(self.units):
             if unit.simulated and unit.acquisition:
                 self._restart_simulated(index, unit)
-            if not unit.connected:
-                continue
-            member = unit.member
-            meta = {"unit_id": member.unit_id, "segment": member.segment_label,
-                    **({"side": member.side} if member.side else {}),
-                    **({"athlete_id": athlete_id} if athlete_id else {})}
-            unit.acquisition.buffer.drain()  # what arrived before belongs to no recording
-            path = folder / f"{safe_name(member.unit_id)}.csv"
-            unit.acquisition.record_to(path, meta)
-            unit.recording_path, unit.recording = path, True
-            unit.session.start()
+            if unit.connected:
+                self._record(unit)
         log.info("recording %d units to %s", sum(u.recording for u in self.units), folder)
 
+    def _record(self, unit: LiveUnit) -> None:
+        """Stream the unit to ``<unit_id>.csv`` in the set's folder (``<unit_id>_2.csv``...
+        after a reconnect: nothing recorded is overwritten)."""
+        member = unit.member
+        meta = {"unit_id": member.unit_id, "segment": member.body,  # OpenSim's name
+                **({"side": member.side} if member.side else {}),
+                **({"athlete_id": self.athlete_id} if self.athlete_id else {})}
+        unit.acquisition.buffer.drain()  # what arrived before belongs to no recording
+        stem, part = safe_name(member.unit_id), 1
+        path = self.folder / f"{stem}.csv"
+        while path.exists():
+            part += 1
+            path = self.folder / f"{stem}_{part}.csv"
+        unit.acquisition.record_to(path, meta)
+        unit.recording_path, unit.recording = path, True
+        unit.session.start()
+
     def stop_recording(self) -> None:
+        self.folder = None
         for unit in self.units:
             if unit.recording and unit.acquisition:
                 unit.session.append(unit.acquisition.buffer.drain())
@@ -220,7 +255,7 @@ class UnitSetController(QObject):
         if event.kind == "disconnected":
             unit.recording = False  # the writer closed the file with everything in it
             unit.state, unit.message = "disconnected", event.message
-        elif event.kind == "error":
+        elif event.kind in ("error", "failed"):  # failed: no answer to the handshake
             unit.state, unit.message = "error", event.message
         else:
             return

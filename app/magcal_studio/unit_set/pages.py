@@ -24,18 +24,18 @@ from PySide6.QtWidgets import (
 )
 from serial.tools import list_ports
 
-from magcal.guidance import SEGMENTS, SIDED_SEGMENTS
 from magcal.unit_set import SetMember, UnitOutcome, default_members
 
+from ..pages.connect import ProtocolField
 from ..unit import SIMULATED
 from ..widgets.badge import Badge
+from ..widgets.segment_picture import SegmentField, segment_text
 from ..widgets.theme import state_colour
 from .body_map import BodyMap
 from .cards import UnitCard
 
-SIDES = ("left", "right")
-NO_SIDE = "-"
-COLUMNS = ("unit id", "segment", "side", "port")
+COLUMNS = ("unit id", "segment (OpenSim body)", "sensor unit", "port")
+SEGMENT_COLUMN, PROTOCOL_COLUMN, PORT_COLUMN = 1, 2, 3
 SUMMARY_COLUMNS = ("unit", "segment", "verdict", "residual (% of field)", "recommended method",
                    "remark")
 
@@ -71,7 +71,8 @@ class SetupPage(QWidget):
         self.table.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
         header = self.table.horizontalHeader()
         header.setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
-        header.setSectionResizeMode(3, QHeaderView.ResizeMode.Stretch)
+        for column in (SEGMENT_COLUMN, PROTOCOL_COLUMN, PORT_COLUMN):  # share the width
+            header.setSectionResizeMode(column, QHeaderView.ResizeMode.Stretch)
         self.table.verticalHeader().hide()
         self.body_map = BodyMap()
         self.body_map.segment_clicked.connect(self.assign_selected)
@@ -111,8 +112,11 @@ class SetupPage(QWidget):
             self.add_member(member)
         self.table.selectRow(0)
 
-    def add_member(self, member: SetMember | None) -> None:
+    def add_member(self, member: SetMember | None, protocol: str = "") -> None:
+        """A row for ``member`` (None: a simulated unit on a free segment), speaking
+        ``protocol`` (default: the row above's)."""
         row = self.table.rowCount()
+        protocol = protocol or (self.protocols()[-1] if row else "")
         if member is None:
             taken = {m.segment_label for m in self.members()}
             spare = [m for m in default_members(15) if m.segment_label not in taken]
@@ -120,21 +124,18 @@ class SetupPage(QWidget):
                 (spare[0].segment, spare[0].side) if spare else ("trunk", "")), SIMULATED)
         self.table.insertRow(row)
         self.table.setItem(row, 0, QTableWidgetItem(member.unit_id))
-        segment = QComboBox()
-        segment.addItems(SEGMENTS)
-        segment.setCurrentText(member.segment)
-        side = QComboBox()
-        side.addItems((*SIDES, NO_SIDE))
-        _show_side(side, member.segment, member.side)
+        segment = SegmentField()
+        segment.set_segment(member.segment, member.side)
+        unit = ProtocolField()
+        unit.set_protocol(protocol)
         port = QComboBox(editable=True)
         port.addItem("simulated", SIMULATED)
         for found in list_ports.comports():
             port.addItem(found.device, found.device)
         port.setCurrentText("simulated" if member.port in ("", SIMULATED) else member.port)
-        segment.currentTextChanged.connect(
-            lambda text, s=side: (_show_side(s, text, s.currentText()), self.refresh_map()))
-        side.currentTextChanged.connect(self.refresh_map)
-        for column, widget in ((1, segment), (2, side), (3, port)):
+        segment.currentIndexChanged.connect(self.refresh_map)
+        for column, widget in ((SEGMENT_COLUMN, segment), (PROTOCOL_COLUMN, unit),
+                               (PORT_COLUMN, port)):
             self.table.setCellWidget(row, column, widget)
         self.table.selectRow(row)
         self.refresh_map()
@@ -149,24 +150,33 @@ class SetupPage(QWidget):
         members = []
         for row in range(self.table.rowCount()):
             item = self.table.item(row, 0)
-            segment, side, port = (self.table.cellWidget(row, c) for c in (1, 2, 3))
+            segment, port = (self.table.cellWidget(row, c) for c in (SEGMENT_COLUMN, PORT_COLUMN))
             if item is None or segment is None:
                 continue
             port_text = port.currentText().strip()
             members.append(SetMember(item.text().strip() or f"unit-{row + 1}",
-                                     segment.currentText(),
-                                     "" if side.currentText() == NO_SIDE else side.currentText(),
+                                     *segment.segment_and_side(),
                                      SIMULATED if port_text in ("simulated", "") else port_text))
         return members
+
+    def protocols(self) -> list[str]:
+        """Each listed unit's protocol, in the order of :meth:`members`."""
+        return [self.table.cellWidget(row, PROTOCOL_COLUMN).protocol()
+                for row in range(self.table.rowCount())
+                if self.table.item(row, 0) is not None
+                and self.table.cellWidget(row, SEGMENT_COLUMN) is not None]
+
+    def set_protocol(self, protocol: str) -> None:
+        """Every listed unit speaks ``protocol`` (``--units N`` of one kind)."""
+        for row in range(self.table.rowCount()):
+            self.table.cellWidget(row, PROTOCOL_COLUMN).set_protocol(protocol)
 
     def assign_selected(self, segment: str, side: str) -> None:
         """A click on the body map: the selected unit goes to that segment."""
         row = self.table.currentRow()
         if row < 0:
             return
-        self.table.cellWidget(row, 1).setCurrentText(segment)
-        if side:
-            self.table.cellWidget(row, 2).setCurrentText(side)
+        self.table.cellWidget(row, SEGMENT_COLUMN).set_segment(segment, side)
         self.refresh_map()
 
     def refresh_map(self) -> None:
@@ -181,15 +191,11 @@ class SetupPage(QWidget):
         self.body_map.set_marks(marks, current)
 
 
-def _show_side(combo: QComboBox, segment: str, side: str) -> None:
-    """Limbs: left or right; axial segments have no side (shown as '-', not chosen)."""
-    sided = segment in SIDED_SEGMENTS
-    combo.setEnabled(sided)
-    combo.setCurrentText((side if side in SIDES else "left") if sided else NO_SIDE)
-
-
 class LivePage(QWidget):
-    """Connected units: one status card each, and what the operator asks for next."""
+    """Connected units: one status card each, and what the operator asks for next. The
+    cards share the page's height (their traces grow), beside the body map."""
+
+    reconnect_requested = Signal(int)  # a card's unit index
 
     def __init__(self, parent=None):
         super().__init__(parent)
@@ -207,7 +213,7 @@ class LivePage(QWidget):
         self.body_map = BodyMap()
         self.body_map.setToolTip("Green: enough motion; orange: recording, keep moving; red: "
                                  "disconnected")
-        self.body_map.setMinimumSize(170, 260)
+        self.body_map.setMinimumSize(150, 260)
         self.cards: list[UnitCard] = []
         self.max_columns = self.columns = 0
         self.grid = QGridLayout()
@@ -216,7 +222,6 @@ class LivePage(QWidget):
         holder_layout = QVBoxLayout(holder)
         holder_layout.setContentsMargins(0, 0, 0, 0)
         holder_layout.addLayout(self.grid)
-        holder_layout.addStretch(1)
         self.scroll = QScrollArea(widgetResizable=True)
         self.scroll.setWidget(holder)
         self.scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
@@ -232,7 +237,7 @@ class LivePage(QWidget):
         left.addWidget(self.waiting)
         row = QHBoxLayout()
         row.addLayout(left, 1)
-        row.addWidget(self.scroll, 4)
+        row.addWidget(self.scroll, 5)
         layout = QVBoxLayout(self)
         layout.addWidget(heading("Connect and move"))
         layout.addWidget(self.instruction)
@@ -245,6 +250,8 @@ class LivePage(QWidget):
             self.grid.removeWidget(card)
             card.deleteLater()
         self.cards = [UnitCard(title) for title in titles]
+        for index, card in enumerate(self.cards):
+            card.reconnect_requested.connect(lambda i=index: self.reconnect_requested.emit(i))
         self.max_columns, self.columns = columns, 0
         self._arrange()
 
@@ -253,7 +260,8 @@ class LivePage(QWidget):
             return
         card_width = self.cards[0].minimumSizeHint().width() + self.grid.spacing()
         room = self.scroll.viewport().width()
-        columns = max(1, min(self.max_columns, room // max(1, card_width)))
+        columns = max(1, min(self.max_columns,  # the last column needs no spacing
+                             (room + self.grid.spacing()) // max(1, card_width)))
         if columns == self.columns:
             return
         self.columns = columns
@@ -362,7 +370,8 @@ class SummaryPage(QWidget):
             residual = outcome.residual_percent
             method = outcome.shown_result.info.label if outcome.method else "-"
             remark = outcome.cause or _why(outcome)
-            values = (outcome.member.unit_id, outcome.member.segment_label, outcome.verdict,
+            member = outcome.member
+            values = (member.unit_id, segment_text(member.segment, member.side), outcome.verdict,
                       "-" if residual is None else f"{residual:.2f}", method, remark)
             for column, value in enumerate(values):
                 item = QTableWidgetItem(value)

@@ -50,6 +50,7 @@ from ..pages.base import Context
 from ..pages.results import ResultsPage
 from ..pages.session import SessionDetails
 from ..widgets.message_bar import MessageBar
+from ..widgets.segment_picture import segment_text
 from ..widgets.step_list import StepList
 from ..workers import JobRunner
 from . import jobs
@@ -73,9 +74,10 @@ class UnitSetWindow(QMainWindow):
     def __init__(self, units: int = 3, *, members: list[SetMember] | None = None,
                  time_scale: float = 1.0, simulated_rate_hz: float | None = None,
                  unit_options: dict[int, dict] | None = None, jobs_runner: JobRunner | None = None,
-                 recordings_root: Path | None = None, parent=None):
+                 recordings_root: Path | None = None, protocol: str = "", parent=None):
         """``unit_options`` (per unit index) go to a simulated unit's emulator (tests: seed,
-        unplug_after); ``recordings_root`` defaults to the library's recordings folder."""
+        unplug_after); ``recordings_root`` defaults to the library's recordings folder;
+        ``protocol`` is every listed unit's at first (each row can change it)."""
         super().__init__(parent)
         self.setWindowTitle("magcal studio: calibrate a set of units")
         self.unit_options = {i: dict(o) for i, o in (unit_options or {}).items()}
@@ -97,6 +99,8 @@ class UnitSetWindow(QMainWindow):
         self.athlete_id = ""
         self._build()
         self.setup.set_members(members or default_members(units))
+        if protocol:
+            self.setup.set_protocol(protocol)
         self._ticks = 0
         self._display_timer = QTimer(self, interval=DISPLAY_MS, timeout=self.refresh_cards)
         self._guidance_timer = QTimer(self, interval=GUIDANCE_MS, timeout=self._request_guidance)
@@ -112,6 +116,7 @@ class UnitSetWindow(QMainWindow):
         self.live.start_button.clicked.connect(self.start_motion)
         self.live.stop_button.clicked.connect(self.stop_and_compute)
         self.live.back_button.clicked.connect(self.back_to_setup)
+        self.live.reconnect_requested.connect(self.reconnect_unit)
         self.compute = ComputePage()
         self.compute.cancel_button.clicked.connect(self.cancel_compute)
         results = ResultsPage(Context(None, self.jobs, self.messages, SessionDetails()))
@@ -162,10 +167,10 @@ class UnitSetWindow(QMainWindow):
                                        "each unit its own segment", "warn")
             return
         self.athlete_id = self.setup.athlete.text().strip()
-        self.controller.set_members(members, self.unit_options)
+        self.controller.set_members(members, self.unit_options, self.setup.protocols())
         self.guidance, self.fits = {}, {}
         columns = 4 if len(members) > 6 else 3 if len(members) > 2 else max(1, len(members))
-        self.live.set_cards([f"{m.unit_id}: {m.segment_label}" for m in members], columns)
+        self.live.set_cards([f"{m.unit_id}: {_segment(m)}" for m in members], columns)
         problems = self.controller.connect_all()
         if problems:
             self.messages.show_message("; ".join(problems) + ". The other units are connected.",
@@ -192,11 +197,24 @@ class UnitSetWindow(QMainWindow):
             samples = unit.session.samples
             kept = (f"; its {samples} samples recorded so far are kept in "
                     f"{unit.recording_path}" if unit.recording_path else "")
-            self.messages.show_message(f"{unit.member.unit_id} ({unit.member.segment_label}): "
+            self.messages.show_message(f"{unit.member.unit_id} ({_segment(unit.member)}): "
                                        f"{unit.message}{kept}. The other units go on.", "error")
         elif unit.state == "error":
             self.messages.show_message(f"{unit.member.unit_id}: {unit.message}", "error")
         self._refresh_guidance_view()
+
+    def reconnect_unit(self, index: int) -> None:
+        """A card's Reconnect: that unit alone connects again (and records again, into a new
+        file, while the set records); the others go on."""
+        self.guidance.pop(index, None)
+        self.fits.pop(index, None)
+        self.live.cards[index].reset()
+        self.controller.reconnect(index)
+        unit = self.units[index]
+        if unit.state == "connected":
+            again = (f"; it records again into {unit.recording_path.name}, the earlier file is "
+                     "kept" if unit.recording else "")
+            self.messages.show_message(f"{unit.member.unit_id} connected again{again}.", "info")
 
     # -- step 2: the motion -------------------------------------------------------------------
     def start_motion(self) -> None:
@@ -276,7 +294,8 @@ class UnitSetWindow(QMainWindow):
             card = self.live.cards[index] if index < len(self.live.cards) else None
             if card and only in (None, index):
                 card.show_guidance(self.guidance.get(index), index in self.fits)
-                card.show_state(*self._card_state(index, unit, gone, waiting, recording))
+                card.show_state(*self._card_state(index, unit, gone, waiting, recording),
+                                can_reconnect=index in gone)
         current = members[waiting[0]] if recording and waiting else None
         self.live.body_map.set_marks(marks, (current.segment, current.side) if current else None)
 
@@ -305,7 +324,7 @@ class UnitSetWindow(QMainWindow):
                 card.show_stream(stats.rate_hz, unit.losses, unit.session.samples / max(
                     1.0, unit.acquisition.rate_hz if unit.acquisition else 1.0),
                     unit.connected)
-                card.show_identity(unit.member.unit_id, unit.member.segment_label,
+                card.show_identity(unit.member.unit_id, _segment(unit.member),
                                    unit.said_id)
             latest = unit.latest(TRACE_SECONDS / self.controller.time_scale
                                  if unit.simulated else TRACE_SECONDS)
@@ -327,7 +346,7 @@ class UnitSetWindow(QMainWindow):
         members = [u.member for u in self.units]
         self.outcomes = [UnitOutcome(m, p) for m, p in zip(members, recordings, strict=True)]
         self.unit_results_by_index = {}
-        self.compute.set_units([f"{m.unit_id} ({m.segment_label})" for m in members])
+        self.compute.set_units([f"{m.unit_id} ({_segment(m)})" for m in members])
         self.compute.status.setText(f"Computing every method for {len(members)} units on "
                                     f"{self.jobs.pool.maxThreadCount()} workers. The athlete "
                                     "may relax.")
@@ -338,7 +357,7 @@ class UnitSetWindow(QMainWindow):
                                       "cable and power, then record the set again")
                 continue
             member = members[index]
-            overrides = {"unit_id": member.unit_id, "segment": member.segment_label,
+            overrides = {"unit_id": member.unit_id, "segment": member.body,
                          **({"athlete_id": self.athlete_id} if self.athlete_id else {})}
             self.compute_jobs[index] = self.jobs.start(
                 jobs.compute_unit, path, overrides,
@@ -393,7 +412,7 @@ class UnitSetWindow(QMainWindow):
         member, details = outcome.member, self.unit_results.context.session
         details.athlete_id, details.unit_id = self.athlete_id, member.unit_id  # its report's
         details.segment, details.side = member.segment, member.side or "left"
-        self.drill.title.setText(f"{member.unit_id}: {member.segment_label}")
+        self.drill.title.setText(f"{member.unit_id}: {_segment(member)}")
         self.unit_results.show_result(result)
         self.results.setCurrentWidget(self.drill)
 
@@ -458,3 +477,8 @@ class UnitSetWindow(QMainWindow):
         self.controller.wait_stopped()
         self.closed.emit()
         super().closeEvent(event)
+
+
+def _segment(member: SetMember) -> str:
+    """"femur_l (left thigh)": the name written into the files and the operator's words."""
+    return segment_text(member.segment, member.side)

@@ -53,9 +53,12 @@ class CoverageView(QWidget):
             painter.setPen(QPen(text, 1))
             painter.setBrush(Qt.BrushStyle.NoBrush)
             painter.drawEllipse(centre, radius, radius)
-            painter.drawText(QRectF(centre.x() - radius, 0, 2 * radius, 14),
-                             Qt.AlignmentFlag.AlignCenter,
-                             "upper hemisphere" if upper else "lower hemisphere")
+            label = "upper hemisphere" if upper else "lower hemisphere"
+            if painter.fontMetrics().horizontalAdvance(label) > self.width() / 2 - 4:
+                label = label.split()[0]  # "upper": a small view (a set window's card)
+            top = max(0.0, centre.y() - radius - 16)  # the label just above its disc
+            painter.drawText(QRectF(centre.x() - self.width() / 4, top, self.width() / 2, 14),
+                             Qt.AlignmentFlag.AlignCenter, label)
             for i in np.flatnonzero(self._upper == upper):
                 point = centre + QPointF(*(self._xy[i] * radius))
                 painter.setBrush(hit if self.counts[i] else Qt.BrushStyle.NoBrush)

@@ -13,6 +13,8 @@ from . import orientation3d as scene
 from .theme import palette_colour
 
 MAX_OUTLINES = 8
+FOV_DEG = 60.0  # pyqtgraph's default field of view
+CAMERA_DISTANCE = scene.VIEW_SPAN / 2 / np.tan(np.radians(FOV_DEG / 2))  # frames VIEW_SPAN
 # Two triangles per box face, as indices into scene._CORNERS.
 _TRIANGLES = np.array([[a, b, c] for (a, b, c, d) in scene._FACES for a, b, c in
                        ((a, b, c), (a, c, d))])
@@ -22,23 +24,20 @@ def _rgba(colour: QColor, alpha: float = 1.0) -> tuple[float, float, float, floa
     return (colour.redF(), colour.greenF(), colour.blueF(), alpha)
 
 
-# _TRIANGLES come in pairs, one pair per face of scene._FACES
-_TRIANGLE_NORMALS = np.repeat(scene._FACE_NORMALS, 2, axis=0)
-
-
-class _ShadedBox:
-    """A box mesh whose face colours are lit on the CPU with the painted view's light, so
+class _ShadedBlock:
+    """A block mesh whose face colours are lit on the CPU with the painted view's light, so
     that both views scene.shade alike (and no shader convention decides which side is lit)."""
 
-    def __init__(self, centre: np.ndarray, half: np.ndarray, colour: QColor):
+    def __init__(self, block: scene.Block, colour: QColor):
         self.colour = np.array(_rgba(colour))
-        self.vertexes = centre + scene._CORNERS * half
+        self.vertexes = block.corners()
+        self.normals = scene.face_normals(self.vertexes)
         self.item = gl.GLMeshItem(meshdata=self._mesh(np.eye(3)), smooth=False,
                                   drawEdges=True, edgeColor=(0.1, 0.1, 0.1, 0.7),
                                   glOptions="opaque")
 
     def _mesh(self, rotation: np.ndarray) -> gl.MeshData:
-        brightness = [scene.shade(rotation @ n) for n in _TRIANGLE_NORMALS]
+        brightness = np.repeat([scene.shade(rotation @ n) for n in self.normals], 2)
         colours = np.array([[*(self.colour[:3] * b), 1.0] for b in brightness])
         return gl.MeshData(vertexes=self.vertexes, faces=_TRIANGLES, faceColors=colours)
 
@@ -51,29 +50,25 @@ class GLBoxView(gl.GLViewWidget):
         super().__init__(parent)
         self.setMinimumSize(240, 240)
         self.bodies: list[scene.Body] = []
-        self.setCameraPosition(pos=QVector3D(0.0, 0.0, -0.4), distance=7.0,
+        self.segment = ""
+        self.shape = scene.GENERIC_SHAPE
+        self.setCameraPosition(pos=QVector3D(0.0, 0.0, -0.4), distance=CAMERA_DISTANCE,
                                elevation=scene.CAMERA_ELEVATION_DEG,
                                azimuth=scene.CAMERA_VIEW_AZIMUTH_DEG)
         self._build_ground()
-        self.boxes = [_ShadedBox(np.zeros(3), scene.HALF_SIZE, scene.SEGMENT_COLOUR),
-                      _ShadedBox(scene.UNIT_CENTRE, scene.UNIT_HALF, scene.UNIT_COLOUR)]
-        axes = np.vstack([[scene.UNIT_CENTRE, scene.UNIT_CENTRE + scene.AXIS_LENGTH * np.eye(3)[a]]
-                          for a in range(3)])
+        self.blocks: list[_ShadedBlock] = []
         colours = np.repeat([_rgba(QColor(c)) for c in scene.AXIS_PENS], 2, axis=0)
-        self.axes = gl.GLLinePlotItem(pos=axes, color=colours, width=3, mode="lines",
-                                      antialias=True, glOptions="opaque")
-        label_at = scene.UNIT_CENTRE + 1.1 * scene.AXIS_LENGTH * np.eye(3)
-        self.axis_labels = [gl.GLTextItem(pos=label_at[a],
-                                          text="xyz"[a], color=QColor(scene.AXIS_PENS[a]),
-                                          font=QApplication.font())
-                            for a in range(3)]
+        self.axes = gl.GLLinePlotItem(color=colours, width=3, mode="lines", antialias=True,
+                                      glOptions="opaque")
+        self.axis_labels = [gl.GLTextItem(text="xyz"[a], color=QColor(scene.AXIS_PENS[a]),
+                                          font=QApplication.font()) for a in range(3)]
         self.outlines = [gl.GLLinePlotItem(mode="lines", width=2, antialias=True)
                          for _ in range(MAX_OUTLINES)]
-        for item in (*[b.item for b in self.boxes], self.axes, *self.axis_labels,
-                     *self.outlines):
+        for item in (self.axes, *self.axis_labels, *self.outlines):
             self.addItem(item)
         self.caption = ""
         self.apply_palette()
+        self.set_segment("")
         self.set_rotation(np.eye(3))
 
     def _build_ground(self) -> None:
@@ -86,20 +81,30 @@ class GLBoxView(gl.GLViewWidget):
         self.world = gl.GLLinePlotItem(
             pos=triad, color=np.repeat([_rgba(QColor(c)) for c in scene.AXIS_PENS], 2, axis=0),
             width=2, mode="lines", antialias=True)
-        half, ground = scene.GRID_HALF, scene.GROUND_Z
-        north = np.array([[0, half - 0.8, ground], [0, half, ground]])
-        self.north = gl.GLLinePlotItem(pos=north, color=_rgba(QColor(scene.AXIS_PENS[1])), width=4,
-                                       mode="lines", antialias=True)
         bold = QFont(QApplication.font())
         bold.setBold(True)
         self.world_labels = [gl.GLTextItem(pos=origin + 0.95 * np.eye(3)[a], text=label,
                                            color=QColor(scene.AXIS_PENS[a]),
-                                           font=QApplication.font())
+                                           font=bold if label == "N" else QApplication.font())
                              for a, label in enumerate(scene.WORLD_LABELS)]
-        self.world_labels.append(gl.GLTextItem(pos=(0, half + 0.3, ground), text="N",
-                                               color=QColor(scene.AXIS_PENS[1]), font=bold))
-        for item in (self.grid, self.world, self.north, *self.world_labels):
+        for item in (self.grid, self.world, *self.world_labels):
             self.addItem(item)
+
+    def set_segment(self, segment: str) -> None:
+        """Draw the segment the unit is on (the athlete's words or an OpenSim body name)."""
+        for block in self.blocks:
+            self.removeItem(block.item)
+        self.segment, self.shape = segment, scene.segment_shape(segment)
+        self.blocks = [_ShadedBlock(b, scene.SEGMENT_COLOUR) for b in self.shape]
+        self.blocks.append(_ShadedBlock(scene.unit_block(self.shape), scene.UNIT_COLOUR))
+        for block in self.blocks:
+            self.addItem(block.item)
+        start = np.asarray(scene.unit_block(self.shape).centre)
+        self.axes.setData(pos=np.vstack([[start, start + scene.AXIS_LENGTH * np.eye(3)[a]]
+                                         for a in range(3)]))
+        for axis, label in enumerate(self.axis_labels):
+            label.setData(pos=start + 1.1 * scene.AXIS_LENGTH * np.eye(3)[axis])
+        self.set_bodies(self.bodies)
 
     def apply_palette(self) -> None:
         """Background and grid from the palette: readable on dark and light themes."""
@@ -123,8 +128,8 @@ class GLBoxView(gl.GLViewWidget):
         for item, body in zip(self.outlines, [*bodies[1:MAX_OUTLINES + 1], *spare], strict=True):
             item.setVisible(body is not None)
             if body is not None:
-                corners = (scene._CORNERS * scene.HALF_SIZE) @ np.asarray(body.rotation).T
-                item.setData(pos=corners[np.array(scene._EDGES).ravel()],
+                edges = scene.outline_segments(body.rotation, self.shape)
+                item.setData(pos=np.array([point for edge in edges for point in edge]),
                              color=_rgba(QColor(body.colour or scene.AXIS_PENS[2])))
         self.update()
 
@@ -132,9 +137,9 @@ class GLBoxView(gl.GLViewWidget):
         matrix = np.eye(4)
         matrix[:3, :3] = rotation
         transform = QMatrix4x4(*matrix.flatten())
-        for box in self.boxes:
-            box.relight(rotation)
-        for item in (*[b.item for b in self.boxes], self.axes, *self.axis_labels):
+        for block in self.blocks:
+            block.relight(rotation)
+        for item in (*[b.item for b in self.blocks], self.axes, *self.axis_labels):
             item.setTransform(transform)
 
     def paintGL(self, *args, **kwds) -> None:
@@ -146,11 +151,10 @@ class GLBoxView(gl.GLViewWidget):
         painter = QPainter(self)
         text = palette_colour(QPalette.ColorRole.Text)
         height = painter.fontMetrics().height()
-        for row, (line, colour) in enumerate(scene.legend_lines(self.caption, self.bodies)):
+        for row, (line, colour) in enumerate(scene.legend_lines(self.caption, self.bodies,
+                                                                self.segment)):
             painter.setPen(QColor(colour) if colour else text)
             painter.drawText(QRectF(8, 4 + row * height, self.width() - 16, height),
                              Qt.AlignmentFlag.AlignLeft, line)
-        painter.setPen(text)
-        painter.drawText(QRectF(8, self.height() - height - 4, self.width() - 16, height),
-                         Qt.AlignmentFlag.AlignLeft, scene.AXES_NOTE)
+        scene.paint_axes_note(painter, self.width(), self.height(), text)
         painter.end()

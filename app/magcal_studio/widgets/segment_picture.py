@@ -1,4 +1,12 @@
-"""A pictogram of the athlete (front view) with the chosen segment highlighted.
+"""A pictogram of the athlete (front view) with the chosen segment highlighted, and the
+segment field every page uses.
+
+Segments are offered by the names OpenSim's models know (:data:`magcal.segments.OPENSIM_BODIES`,
+"femur_r \u2014 right thigh"): what the app writes into a recording's ``# segment:`` line is
+that name, so that ``magcal posture --format opensense`` places the column on the model body.
+The guidance (what motion to ask for) speaks of the athlete's segment and side ("thigh",
+"right"): :func:`segment_and_side` goes from any name to those by
+:func:`magcal.segments.column_label`'s one rule.
 
 Drawn with QPainter in palette colours, so it needs no image files and follows dark/light
 themes. The athlete's left is on the viewer's right.
@@ -8,9 +16,85 @@ from __future__ import annotations
 
 from PySide6.QtCore import QPointF, QRectF, Qt
 from PySide6.QtGui import QPainter, QPalette, QPen
-from PySide6.QtWidgets import QWidget
+from PySide6.QtWidgets import QComboBox, QWidget
+
+from magcal.errors import InputError
+from magcal.guidance import SEGMENTS, SIDED_SEGMENTS
+from magcal.segments import OPENSIM_BODIES, column_label
 
 from .theme import palette_colour
+
+SIDES = ("left", "right")
+#: The head has no body of its own in OpenSim's gait models (the torso carries it).
+HEAD_CHOICE = ("head", "no OpenSim body")
+
+
+def athlete_words(segment: str, side: str = "") -> str:
+    """``left thigh``; axial segments have no side."""
+    return f"{side} {segment}" if side and segment in SIDED_SEGMENTS else segment
+
+
+def _label(text: str) -> str:
+    try:
+        return column_label(text)
+    except InputError:
+        return ""
+
+
+#: The OpenSense label of each (segment, side) the guidance knows.
+_BY_LABEL = {_label(athlete_words(segment, side)): (segment, side if segment in
+                                                     SIDED_SEGMENTS else "")
+             for segment in SEGMENTS for side in SIDES}
+
+
+def segment_and_side(text: str) -> tuple[str, str]:
+    """("thigh", "left") from "femur_l", "left thigh", "LeftThigh"; ("", "") when the text
+    names no segment the guidance knows (a free-text name)."""
+    return _BY_LABEL.get(_label(text), ("", ""))
+
+
+def body_name(segment: str, side: str = "") -> str:
+    """The name written into recordings: OpenSim's body ("femur_l"), or the label of
+    :func:`magcal.segments.column_label` for a segment OpenSim has no body for ("head")."""
+    return _label(athlete_words(segment, side))
+
+
+def segment_choices() -> list[tuple[str, str]]:
+    """(name, text shown) for every segment field: OpenSim's bodies with the operator's
+    words beside them, then the head."""
+    bodies = [(b.name, b.words) for b in OPENSIM_BODIES] + [HEAD_CHOICE]
+    return [(name, name if words == name else f"{name} \u2014 {words}")
+            for name, words in bodies]
+
+
+def segment_text(segment: str, side: str = "") -> str:
+    """"femur_l (left thigh)": the written name and the operator's words, for titles."""
+    name, words = body_name(segment, side), athlete_words(segment, side)
+    return name if name == words else f"{name} ({words})"
+
+
+class SegmentField(QComboBox):
+    """A segment chosen by its OpenSim body name; :meth:`segment_and_side` for the guidance."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        for name, text in segment_choices():
+            self.addItem(text, name)
+        self.setSizeAdjustPolicy(QComboBox.SizeAdjustPolicy.AdjustToMinimumContentsLengthWithIcon)
+        self.setMinimumContentsLength(len("humerus_r \u2014 right upper"))  # the list is wider
+        self.setToolTip("The body segment by the name OpenSim's models give it (written into "
+                        "the recording, so that OpenSense places the sensor on that body)")
+
+    def set_segment(self, segment: str, side: str = "") -> None:
+        index = self.findData(body_name(segment, side))
+        if index >= 0:
+            self.setCurrentIndex(index)
+
+    def body(self) -> str:
+        return self.currentData() or ""
+
+    def segment_and_side(self) -> tuple[str, str]:
+        return segment_and_side(self.body())
 
 # Limb joints for the athlete's left side, x as offset from the midline (unit box 0..1).
 _JOINTS = {"shoulder": (0.10, 0.20), "elbow": (0.16, 0.35), "wrist": (0.20, 0.48),
