@@ -230,4 +230,4 @@ class ConnectPage(Page):
     def ready_to_leave(self) -> str:
         if not self.context.unit.is_connected:
             return "connect a sensor unit first"
-        return "wait until the unit answered" if self.state.text() == "connecting" else ""
+        return "" if self.context.unit.stats().samples else "wait until the unit answered"
