@@ -103,6 +103,8 @@ class UnitController(QObject):
         self.recording_path: Path | None = None  # while recording
         self.last_recording: Path | None = None   # the latest recording, kept after it ends
         self.port = ""
+        self._answered = False   # the unit answered its handshake (or has none)
+        self._pending: tuple[Path, dict] | None = None  # a recording to open once it has
         self._timer = QTimer(self, interval=POLL_MS, timeout=self._poll)
 
     # -- connection ---------------------------------------------------------------------------
@@ -131,6 +133,8 @@ class UnitController(QObject):
             acq.stop()
             raise
         self.acquisition, self.port = acq, port
+        self._answered = not PROTOCOL_INFO[protocol].handshake  # a unit that just streams
+        self._pending: tuple[Path, dict] | None = None
         self._timer.start()
 
     def _simulated(self, protocol: str, sensor: SensorDescription | None) -> Acquisition:
@@ -178,12 +182,16 @@ class UnitController(QObject):
         if not self.acquisition:
             raise InputError("no sensor unit connected: connect one on the Connect page first")
         self._drain()  # what arrived before belongs to no session
-        self.acquisition.record_to(path, meta)
+        if self._answered:
+            self.acquisition.record_to(path, meta)
+        else:  # opened once it answered: its handshake's metadata (model, id...) in the file
+            self._pending = (Path(path), meta)
         self.recording_path = self.last_recording = Path(path)
         self.session.start()
         log.info("recording to %s", path)
 
     def stop_recording(self) -> None:
+        self._pending = None  # never answered: nothing was recorded
         if self.acquisition and self.recording_path:
             self._drain()
             self.acquisition.stop_recording()
@@ -197,7 +205,7 @@ class UnitController(QObject):
 
     def _drain(self) -> None:
         block = self.acquisition.buffer.drain()
-        if self.recording_path:
+        if self.recording_path and not self._pending:  # the session holds what the file does
             self.session.append(block)
 
     def _poll(self) -> None:
@@ -208,6 +216,10 @@ class UnitController(QObject):
             event = self.acquisition.events.get_nowait()
             log.info("unit %s: %s", event.kind, event.message)
             if event.kind == "connected":
+                self._answered = True
+                if self._pending and self.recording_path:
+                    self.acquisition.record_to(*self._pending)
+                self._pending = None
                 self.connected.emit(event.message)
             elif event.kind in ("disconnected", "failed"):  # gone, or no answer to the handshake
                 self.recording_path = None  # the writer closed the file with everything in it

@@ -70,6 +70,29 @@ def make_window(qtbot):
 
 
 @pytest.fixture
+def make_set_window(qtbot, tmp_path):
+    """A factory of set windows on simulated units, recording under tmp_path (closed, their
+    threads ended, at the end of the test)."""
+    from magcal_studio.unit_set.window import UnitSetWindow
+    windows = []
+
+    def make(units: int = 3, **options) -> UnitSetWindow:
+        options.setdefault("time_scale", TIME_SCALE)
+        options.setdefault("recordings_root", tmp_path / "recordings")
+        window = UnitSetWindow(units, **options)
+        qtbot.addWidget(window)
+        window.show()
+        windows.append(window)
+        return window
+
+    yield make
+    for window in windows:
+        window.close()
+        assert not any(unit.connected for unit in window.units)
+        assert window.jobs.pool.waitForDone(30000)
+
+
+@pytest.fixture
 def dark_palette(qapp):
     """A dark Fusion palette for one test (the plots follow it), the previous one restored."""
     from PySide6.QtGui import QColor, QPalette

@@ -18,35 +18,12 @@ from magcal.profile import read_profile
 from magcal.recording import load_recording
 from magcal.unit_set import needs_motion
 
-from .conftest import TIME_SCALE
-
 pytestmark = pytest.mark.gui
 CONNECT_TIMEOUT_MS = 20000
 MOTION_TIMEOUT_MS = 90000   # 50-70 s motions at 5x on a loaded 2-core machine
 COMPUTE_TIMEOUT_MS = 180000
 SET_KEYS = {"format", "format_version", "created_utc", "software", "subject", "profiles"}
 ENTRY_KEYS = {"unit_id", "segment", "method", "recording", "profile", "verdict", "refused"}
-
-
-@pytest.fixture
-def make_set_window(qtbot, tmp_path):
-    from magcal_studio.unit_set.window import UnitSetWindow
-    windows = []
-
-    def make(units: int = 3, **options) -> UnitSetWindow:
-        options.setdefault("time_scale", TIME_SCALE)
-        options.setdefault("recordings_root", tmp_path / "recordings")
-        window = UnitSetWindow(units, **options)
-        qtbot.addWidget(window)
-        window.show()
-        windows.append(window)
-        return window
-
-    yield make
-    for window in windows:
-        window.close()
-        assert not any(unit.connected for unit in window.units)
-        assert window.jobs.pool.waitForDone(30000)
 
 
 def connect(window, qtbot, athlete="A017"):

@@ -200,6 +200,7 @@ class ConnectPage(Page):
         settings.remember_port(port)
 
     def _on_connected(self, message: str) -> None:
+        self.found.setText(message)  # what the unit said about itself (id, model, rate)
         self.state.set("connected", "ok")
         self.connect_button.setText("&Disconnect")
         self.context.messages.hide()

@@ -63,9 +63,12 @@ class SessionPage(Page):
         self._update()
 
     def entered(self) -> None:
+        """The unit id the unit gave (an MTi's DeviceID, a Shimmer's name...), unless one is
+        entered."""
         unit = self.context.unit
-        if not self.unit_id.text() and unit.is_simulated:
-            self.unit_id.setText("SIM-0001")
+        said = unit.acquisition.device_info.get("unit_id", "") if unit.acquisition else ""
+        if not self.unit_id.text() and (said or unit.is_simulated):
+            self.unit_id.setText(said or "SIM-0001")
 
     def _update(self) -> None:
         details = self.context.session

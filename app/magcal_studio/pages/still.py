@@ -47,9 +47,8 @@ class StillPage(Page):
             unit.start_recording(new_recording_path(details.unit_id),
                                  {"unit_id": details.unit_id, "athlete_id": details.athlete_id,
                                   "segment": details.body,  # OpenSim's name: femur_l
-                                  "side": details.side if details.sided else "",
-                                  "model": getattr(unit.sensor, "model", ""),
-                                  "mag_unit": getattr(unit.sensor, "mag_unit", "")})
+                                  "side": details.side if details.sided else ""})
+            # model, mag_unit, rate...: the acquisition's (what the unit said in its handshake)
         except InputError as exc:
             self.context.messages.show_message(str(exc), "error")
             return

@@ -23,7 +23,13 @@ from pathlib import Path
 
 from PySide6.QtCore import QObject, QTimer, Signal
 
-from magcal.device import Acquisition, AcquisitionStats, Samples, sensor_for_protocol
+from magcal.device import (
+    PROTOCOL_INFO,
+    Acquisition,
+    AcquisitionStats,
+    Samples,
+    sensor_for_protocol,
+)
 from magcal.errors import InputError
 from magcal.outputs import safe_name
 from magcal.unit_set import SetMember
@@ -33,6 +39,13 @@ from .buffer import LiveBuffer
 
 log = logging.getLogger("magcal_studio")
 POLL_MS = 30
+
+
+def simulated_unit_id(protocol: str, seed: int) -> str:
+    """The id a simulated unit of ``protocol`` gives: a device model's own (an emulated MTi's
+    DeviceID, drawn from the seed), else the emulator's ``SIM-<seed>``."""
+    model = PROTOCOL_INFO[protocol].device
+    return getattr(model(seed=seed), "unit_id", "") if model else f"SIM-{seed:04d}"
 
 
 @dataclass
@@ -47,6 +60,8 @@ class LiveUnit:
     session: LiveBuffer = field(default_factory=LiveBuffer)
     recording_path: Path | None = None  # the latest recording, kept after it ends
     recording: bool = False
+    answered: bool = False              # the unit answered its handshake (or has none)
+    pending: tuple | None = None        # (path, meta) of a recording opened once it has
     state: str = "idle"                 # idle, connected, disconnected, error
     message: str = ""
 
@@ -135,6 +150,7 @@ class UnitSetController(QObject):
             acq.stop()
             raise
         unit.acquisition, unit.state, unit.message = acq, "connected", f"reading {acq.port}"
+        unit.answered, unit.pending = not PROTOCOL_INFO[unit.protocol].handshake, None
 
     def _restart_simulated(self, index: int, unit: LiveUnit) -> None:
         """The simulated athlete follows the instructions: the unit's scripted motion (which
@@ -219,20 +235,23 @@ class UnitSetController(QObject):
         unit.acquisition.buffer.drain()  # what arrived before belongs to no recording
         stem, part = safe_name(member.unit_id), 1
         path = self.folder / f"{stem}.csv"
-        while path.exists():
+        while path.exists() or any(u.recording_path == path for u in self.units):
             part += 1
             path = self.folder / f"{stem}_{part}.csv"
-        unit.acquisition.record_to(path, meta)
+        if unit.answered:
+            unit.acquisition.record_to(path, meta)
+        else:  # opened once it answered: its handshake's metadata (model...) in the file
+            unit.pending = (path, meta)
         unit.recording_path, unit.recording = path, True
         unit.session.start()
 
     def stop_recording(self) -> None:
         self.folder = None
         for unit in self.units:
-            if unit.recording and unit.acquisition:
+            if unit.recording and unit.acquisition and not unit.pending:
                 unit.session.append(unit.acquisition.buffer.drain())
                 unit.acquisition.stop_recording()
-            unit.recording = False
+            unit.recording, unit.pending = False, None
 
     @property
     def recording_active(self) -> bool:
@@ -245,13 +264,19 @@ class UnitSetController(QObject):
             if not acq:
                 continue
             block = acq.buffer.drain()
-            if unit.recording:
+            if unit.recording and not unit.pending:  # the session holds what the file does
                 unit.session.append(block)
             while not acq.events.empty():
                 self._handle(index, unit, acq.events.get_nowait())
 
     def _handle(self, index: int, unit: LiveUnit, event) -> None:
         log.info("unit %s: %s", unit.member.unit_id, event.message)
+        if event.kind == "connected":
+            unit.answered = True
+            if unit.pending and unit.recording:
+                unit.acquisition.record_to(*unit.pending)
+            unit.pending = None
+            return
         if event.kind == "disconnected":
             unit.recording = False  # the writer closed the file with everything in it
             unit.state, unit.message = "disconnected", event.message

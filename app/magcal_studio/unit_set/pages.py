@@ -33,6 +33,7 @@ from ..widgets.segment_picture import SegmentField, segment_text
 from ..widgets.theme import state_colour
 from .body_map import BodyMap
 from .cards import UnitCard
+from .controller import simulated_unit_id
 
 COLUMNS = ("unit id", "segment (OpenSim body)", "sensor unit", "port")
 SEGMENT_COLUMN, PROTOCOL_COLUMN, PORT_COLUMN = 1, 2, 3
@@ -120,7 +121,7 @@ class SetupPage(QWidget):
         if member is None:
             taken = {m.segment_label for m in self.members()}
             spare = [m for m in default_members(15) if m.segment_label not in taken]
-            member = SetMember(f"SIM-{row + 1:04d}", *(
+            member = SetMember(simulated_unit_id(protocol or "binary-v1", row + 1), *(
                 (spare[0].segment, spare[0].side) if spare else ("trunk", "")), SIMULATED)
         self.table.insertRow(row)
         self.table.setItem(row, 0, QTableWidgetItem(member.unit_id))
@@ -128,6 +129,8 @@ class SetupPage(QWidget):
         segment.set_segment(member.segment, member.side)
         unit = ProtocolField()
         unit.set_protocol(protocol)
+        unit.currentIndexChanged.connect(lambda _i, u=unit: self._protocol_changed(u))
+        unit.previous = unit.protocol()
         port = QComboBox(editable=True)
         port.addItem("simulated", SIMULATED)
         for found in list_ports.comports():
@@ -165,6 +168,17 @@ class SetupPage(QWidget):
                 for row in range(self.table.rowCount())
                 if self.table.item(row, 0) is not None
                 and self.table.cellWidget(row, SEGMENT_COLUMN) is not None]
+
+    def _protocol_changed(self, field: ProtocolField) -> None:
+        """A simulated unit's listed id follows the id the new kind of simulated unit gives
+        (an emulated MTi says its DeviceID), unless the operator typed another one."""
+        row = next(r for r in range(self.table.rowCount())
+                   if self.table.cellWidget(r, PROTOCOL_COLUMN) is field)
+        item, port = self.table.item(row, 0), self.table.cellWidget(row, PORT_COLUMN)
+        simulated = port is not None and port.currentText() in ("simulated", "")
+        if item and simulated and item.text() == simulated_unit_id(field.previous, row + 1):
+            item.setText(simulated_unit_id(field.protocol(), row + 1))
+        field.previous = field.protocol()
 
     def set_protocol(self, protocol: str) -> None:
         """Every listed unit speaks ``protocol`` (``--units N`` of one kind)."""
