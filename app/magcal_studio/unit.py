@@ -139,11 +139,12 @@ class UnitController(QObject):
 
     def _simulated(self, protocol: str, sensor: SensorDescription | None) -> Acquisition:
         """The emulated unit on a pty. With ``time_scale`` k it sends k times its rate while
-        its samples keep their own clock: the motion runs k times faster (tests, demos)."""
+        its samples keep their own clock: the motion runs k times faster (tests, demos). It
+        says it is SIM-0001 (a device model, e.g. an MTi, gives its own id)."""
         sensor = sensor or sensor_for_protocol(protocol)
+        options = {"unit_id": "SIM-0001", **self.unit_options}
         return Acquisition.simulated(protocol, self.simulated_rate_hz or sensor.rate_hz,
-                                     sensor=sensor, time_scale=self.time_scale,
-                                     **self.unit_options)
+                                     sensor=sensor, time_scale=self.time_scale, **options)
 
     def restart_simulated(self) -> None:
         """The simulated athlete follows the instructions: its scripted motion (which starts

@@ -13,8 +13,15 @@ from . import orientation3d as scene
 from .theme import palette_colour
 
 MAX_OUTLINES = 8
-FOV_DEG = 60.0  # pyqtgraph's default field of view
-CAMERA_DISTANCE = scene.VIEW_SPAN / 2 / np.tan(np.radians(FOV_DEG / 2))  # frames VIEW_SPAN
+FOV_DEG = 60.0  # pyqtgraph's default field of view, across the view's width
+
+
+def camera_distance(width: int, height: int) -> float:
+    """The distance at which the view's shorter side spans :data:`scene.VIEW_SPAN`, as the
+    painted view's (pyqtgraph's field of view is horizontal: a wide view needs more)."""
+    across = scene.VIEW_SPAN * max(1.0, width / max(1, height))
+    return across / 2 / np.tan(np.radians(FOV_DEG / 2))
+
 # Two triangles per box face, as indices into scene._CORNERS.
 _TRIANGLES = np.array([[a, b, c] for (a, b, c, d) in scene._FACES for a, b, c in
                        ((a, b, c), (a, c, d))])
@@ -52,7 +59,7 @@ class GLBoxView(gl.GLViewWidget):
         self.bodies: list[scene.Body] = []
         self.segment = ""
         self.shape = scene.GENERIC_SHAPE
-        self.setCameraPosition(pos=QVector3D(0.0, 0.0, -0.4), distance=CAMERA_DISTANCE,
+        self.setCameraPosition(pos=QVector3D(0.0, 0.0, -0.4), distance=camera_distance(1, 1),
                                elevation=scene.CAMERA_ELEVATION_DEG,
                                azimuth=scene.CAMERA_VIEW_AZIMUTH_DEG)
         self._build_ground()
@@ -105,6 +112,10 @@ class GLBoxView(gl.GLViewWidget):
         for axis, label in enumerate(self.axis_labels):
             label.setData(pos=start + 1.1 * scene.AXIS_LENGTH * np.eye(3)[axis])
         self.set_bodies(self.bodies)
+
+    def resizeEvent(self, event) -> None:
+        self.setCameraPosition(distance=camera_distance(self.width(), self.height()))
+        super().resizeEvent(event)
 
     def apply_palette(self) -> None:
         """Background and grid from the palette: readable on dark and light themes."""
