@@ -35,7 +35,10 @@ class ProtocolField(QComboBox):
             self.addItem(text, protocol)
         self.setSizeAdjustPolicy(QComboBox.SizeAdjustPolicy.AdjustToMinimumContentsLengthWithIcon)
         self.setMinimumContentsLength(24)  # a table cell elides the longest names; the list not
-        self.setToolTip("What the unit speaks: its maker's protocol (or Detect finds it)")
+        hint = "What the unit speaks: its maker's protocol (or Detect finds it)"
+        # the whole name first: a table cell elides it
+        self.currentTextChanged.connect(lambda name: self.setToolTip(f"{name}\n{hint}"))
+        self.setToolTip(f"{self.currentText()}\n{hint}")
 
     def protocol(self) -> str:
         return self.currentData()

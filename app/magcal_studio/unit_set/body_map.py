@@ -26,6 +26,7 @@ from ..widgets.theme import palette_colour, state_colour
 CAPTION_FLAGS = Qt.AlignmentFlag.AlignCenter | Qt.TextFlag.TextWordWrap
 CLICK_HINT = "Click a segment to strap the selected unit to it"
 SCALE = 0.75  # the pictogram's height to width ratio (as SegmentPicture draws it)
+MIN_LABEL_SCALE = 0.6  # the smallest label font, as a fraction of the widget's
 
 
 class BodyMap(SegmentPicture):
@@ -138,17 +139,25 @@ class BodyMap(SegmentPicture):
 
     def _label(self, painter, metrics, label: str, side: str, a: QPointF, b: QPointF) -> None:
         """Unit ids beside their segment, outwards (the athlete's left is the viewer's right;
-        axial segments: right of their end), kept inside the widget."""
-        width = metrics.horizontalAdvance(label) + 6
+        axial segments: right of their end), in a smaller font where the room beside the
+        athlete is narrower than the id (a narrow map), so that labels do not overlap."""
         centre = (a + b) / 2
-        if side == "right":
-            x = min(a.x(), b.x()) - 10 - width
-        else:
-            x = max(a.x(), b.x()) + 10
+        room = (min(a.x(), b.x()) - 12 if side == "right" else
+                self.width() - max(a.x(), b.x()) - 12)
+        font = painter.font()
+        needed = metrics.horizontalAdvance(label) + 6
+        if needed > room > 0:
+            font.setPointSizeF(font.pointSizeF() * max(MIN_LABEL_SCALE, room / needed))
+        painter.save()
+        painter.setFont(font)
+        small = QFontMetrics(font)
+        width = small.horizontalAdvance(label) + 6
+        x = min(a.x(), b.x()) - 10 - width if side == "right" else max(a.x(), b.x()) + 10
         x = min(max(2.0, x), self.width() - width - 2)
-        rect = QRectF(x, centre.y() - metrics.height() / 2, width, metrics.height())
+        rect = QRectF(x, centre.y() - small.height() / 2, width, small.height())
         painter.fillRect(rect, palette_colour(QPalette.ColorRole.Base))
         painter.drawText(rect, Qt.AlignmentFlag.AlignCenter, label)
+        painter.restore()
 
 
 def segment_name(segment: str, side: str) -> str:

@@ -35,7 +35,7 @@ from .body_map import BodyMap
 from .cards import UnitCard
 from .controller import simulated_unit_id
 
-COLUMNS = ("unit id", "segment (OpenSim body)", "sensor unit", "port")
+COLUMNS = ("unit id", "segment", "sensor unit", "port")
 SEGMENT_COLUMN, PROTOCOL_COLUMN, PORT_COLUMN = 1, 2, 3
 SUMMARY_COLUMNS = ("unit", "segment", "verdict", "residual (% of field)", "recommended method",
                    "remark")
@@ -72,8 +72,10 @@ class SetupPage(QWidget):
         self.table.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
         header = self.table.horizontalHeader()
         header.setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
-        for column in (SEGMENT_COLUMN, PROTOCOL_COLUMN, PORT_COLUMN):  # share the width
+        for column in (SEGMENT_COLUMN, PROTOCOL_COLUMN):  # share the width
             header.setSectionResizeMode(column, QHeaderView.ResizeMode.Stretch)
+        self.table.horizontalHeaderItem(SEGMENT_COLUMN).setToolTip(
+            "The segment by its OpenSim body name (written into the recordings)")
         self.table.verticalHeader().hide()
         self.body_map = BodyMap()
         self.body_map.segment_clicked.connect(self.assign_selected)
@@ -97,8 +99,8 @@ class SetupPage(QWidget):
         left.addWidget(self.table, 1)
         left.addLayout(buttons)
         row = QHBoxLayout()
-        row.addLayout(left, 3)
-        row.addWidget(self.body_map, 2)
+        row.addLayout(left, 2)
+        row.addWidget(self.body_map, 1)
         layout = QVBoxLayout(self)
         layout.addWidget(heading("Units and segments"))
         layout.addWidget(prompt("List the units strapped on the athlete: select a unit, then "

@@ -82,8 +82,11 @@ class SegmentField(QComboBox):
             self.addItem(text, name)
         self.setSizeAdjustPolicy(QComboBox.SizeAdjustPolicy.AdjustToMinimumContentsLengthWithIcon)
         self.setMinimumContentsLength(len("humerus_r \u2014 right upper"))  # the list is wider
-        self.setToolTip("The body segment by the name OpenSim's models give it (written into "
-                        "the recording, so that OpenSense places the sensor on that body)")
+        hint = ("The body segment by the name OpenSim's models give it (written into the "
+                "recording, so that OpenSense places the sensor on that body)")
+        # the whole name first: a table cell elides it
+        self.currentTextChanged.connect(lambda name: self.setToolTip(f"{name}\n{hint}"))
+        self.setToolTip(f"{self.currentText()}\n{hint}")
 
     def set_segment(self, segment: str, side: str = "") -> None:
         index = self.findData(body_name(segment, side))
