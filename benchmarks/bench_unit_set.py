@@ -3,7 +3,10 @@
 1. Live: the set window with 8 emulated units x 200 Hz (``magcal emulate --units 8`` in
    another process, as hardware would be, or ``--in-process``; each unit on its own pty read by
    pyserial, one reader thread each), all recording, live guidance and method 1 on the worker
-   pool, for 60 s (``--quick``: 10 s). Per unit: frames the unit sent, received, lost
+   pool, for 60 s (``--quick``: 10 s); ``--mixed``: the units cycle through a lab unit, an
+   emulated Xsens MTi and an emulated Shimmer3 (in the app's process: each answers its
+   handshake; the MTi sends its field at 100 Hz, the Shimmer3 samples at 204.8 Hz, the
+   divider of its 32768 Hz clock nearest 200 Hz). Per unit: frames the unit sent, received, lost
    (sequence gaps, CRC errors, buffer overruns, gaps in the recording file's device clock).
    For the GUI: frames painted per second (the cards' live traces, which redraw on the 30 ms
    display timer), and how late a chained 10 ms timer fires (median, p99, max).
@@ -12,7 +15,8 @@
    command line ``magcal calibrate REC... -o DIR --jobs 2`` (wall time, fresh processes).
 
 Run: ``python benchmarks/bench_unit_set.py [--quick] [--units 8] [--seconds 60]
-[--in-process] [--skip-live] [--skip-set] [--method 2]`` (offscreen unless a display is set).
+[--in-process] [--mixed] [--skip-live] [--skip-set] [--method 2]`` (offscreen unless a display
+is set).
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ RATE_HZ = 200.0
 PROBE_MS = 10
 SET_SIZE = 17
 SET_METHOD = "2"
+MIXED = ("binary-v1", "xsens-mtdata2", "shimmer3")
 
 
 # -- 1. live -------------------------------------------------------------------------------------
@@ -94,14 +99,15 @@ def sent_frames(process: subprocess.Popen) -> dict[str, int]:
 
 
 def file_gaps(path: Path) -> int:
-    """Intervals of the recording longer than 1.5 sample periods (device clock): frames that
-    are missing from the file."""
+    """Intervals of the recording longer than 1.5 sample periods (device clock, at the rate
+    the unit says in the file): frames that are missing from the file."""
     from magcal.recording import load_recording
-    time_s = load_recording(path).time
-    return int(np.sum(np.diff(time_s) > 1.5 / RATE_HZ))
+    recording = load_recording(path)
+    rate = float(recording.meta.get("rate_hz") or RATE_HZ)
+    return int(np.sum(np.diff(recording.time) > 1.5 / rate))
 
 
-def bench_live(units: int, seconds: float, in_process: bool) -> None:
+def bench_live(units: int, seconds: float, in_process: bool, mixed: bool = False) -> None:
     from PySide6.QtCore import QSettings
     from PySide6.QtWidgets import QApplication
 
@@ -123,6 +129,9 @@ def bench_live(units: int, seconds: float, in_process: bool) -> None:
             member.port = port
     window = UnitSetWindow(members=members, simulated_rate_hz=RATE_HZ,
                            recordings_root=scratch / "rec")
+    if mixed:
+        for row in range(units):
+            window.setup.table.cellWidget(row, 2).set_protocol(MIXED[row % len(MIXED)])
     window.resize(1280, 800)
     window.show()
     window.setup.athlete.setText("BENCH")
@@ -149,15 +158,17 @@ def bench_live(units: int, seconds: float, in_process: bool) -> None:
                      len(load_recording(unit.recording_path)), s.dropped,
                      s.crc_errors + s.malformed, s.overruns, file_gaps(unit.recording_path)))
     where = "in the app's process" if in_process else "in another process (magcal emulate)"
+    kinds = ", ".join(f"{u.member.unit_id} {u.protocol}" for u in window.units) if mixed \
+        else "binary-v1"
     print(f"\nset window live: {units} emulated units x {RATE_HZ:.0f} Hz ({where}, pty) for "
           f"{seconds:.0f} s, platform {app.platformName()}, {os.cpu_count()} cores, load "
-          f"average {os.getloadavg()[0]:.1f}")
+          f"average {os.getloadavg()[0]:.1f}; units: {kinds}")
     print("sent: over the emulator's life (before connecting and after closing too); "
           "received: since connecting; seq gaps: frames sent while connected that never came")
-    print(f"{'unit':10s} {'sent':>7s} {'received':>8s} {'in file':>7s} {'seq gaps':>8s} "
+    print(f"{'unit':12s} {'sent':>7s} {'received':>8s} {'in file':>7s} {'seq gaps':>8s} "
           f"{'bad':>4s} {'overrun':>7s} {'file gaps':>9s}")
     for row in rows:
-        print(f"{row[0]:10s} {row[1]:7d} {row[2]:8d} {row[3]:7d} {row[4]:8d} {row[5]:4d} "
+        print(f"{row[0]:12s} {row[1]:7d} {row[2]:8d} {row[3]:7d} {row[4]:8d} {row[5]:4d} "
               f"{row[6]:7d} {row[7]:9d}")
     lost = [r[4] + r[5] + r[6] + r[7] for r in rows]
     print(f"frames lost per unit (seq gaps + bad + overruns + gaps in the file): "
@@ -231,11 +242,14 @@ def main() -> None:
     parser.add_argument("--in-process", action="store_true",
                         help="run the emulated units in the app's process (they then share its "
                         "interpreter; default: magcal emulate in another process)")
+    parser.add_argument("--mixed", action="store_true",
+                        help="units of mixed protocols: lab unit, Xsens MTi, Shimmer3 (in the "
+                        "app's process)")
     parser.add_argument("--method", default=SET_METHOD, help="method of the set calibration")
     args = parser.parse_args()
     seconds = args.seconds or (10.0 if args.quick else 60.0)
     if not args.skip_live:
-        bench_live(args.units, seconds, args.in_process)
+        bench_live(args.units, seconds, args.in_process or args.mixed, args.mixed)
     if not args.skip_set:
         bench_set(SET_SIZE, args.workers, args.method)
 
