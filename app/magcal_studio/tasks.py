@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from magcal import device  # device.detect: "from magcal.device import detect" names the module
 from magcal.calibration import METHOD_IDS, Calibration, calibrate, method_info
-from magcal.device import Detection, detect
 from magcal.errors import CalibrationRefused
 from magcal.guidance import Guidance, assess
 from magcal.recording import Recording, load_recording
@@ -20,11 +20,11 @@ from magcal.validation import ValidationReport
 REPLAY_HZ = 30.0  # orientation frames kept for the 3D replay
 
 
-def detect_unit(port: str, progress, cancelled) -> Detection:
+def detect_unit(port: str, progress, cancelled) -> device.Detection:
     """What answers on ``port`` (that port only: :func:`magcal.device.detect` tries the
     handshakes and listens for the streaming protocols there); seconds of waiting, so a job."""
     progress(0, f"asking the unit on {port}")
-    return detect(port)
+    return device.detect(port)
 
 
 def method_label(method: str) -> str:
