@@ -59,7 +59,7 @@ import numpy as np
 import serial
 from serial.urlhandler import protocol_socket
 
-from ..errors import DeviceError, InputError
+from ..errors import InputError
 from ..recording import Recording
 from ..sensors import SensorDescription
 from ..serialise import utc_now
@@ -78,6 +78,7 @@ STALL_S = 0.5
 BUFFER_COLUMNS = 11  # time_s, gyr(3), acc(3), mag(3), arrival
 IDENTIFY_WAIT_S = 1.2  # over twice the emulator's identification interval (0.5 s)
 MAX_CHUNK = 65536
+_SAID_IN_STREAM = ("unit_id", "model", "rate_hz", "mag_rate_hz")  # header keys a unit may say
 
 
 @dataclass(frozen=True)
@@ -221,9 +222,10 @@ class Acquisition:
         self.info = PROTOCOL_INFO[self.protocol]
         self.sensor = sensor or sensor_for_protocol(self.protocol)
         self.port = str(port)
-        self.connect_options = ConnectOptions(rate_hz=rate_hz, configure=configure)
         self.rate_hz = float(rate_hz or self.info.rate_hz or self.sensor.rate_hz)
         self.baudrate = baudrate or self.info.baudrate
+        self.connect_options = ConnectOptions(rate_hz=rate_hz, configure=configure,
+                                              baudrate=self.baudrate)
         self.failure = ""  # the message of the latest failed handshake
         if self.info.handshake:  # a pure generator: its first step checks the options now
             next(self.info.handshake(self.connect_options))
@@ -248,7 +250,8 @@ class Acquisition:
         unit. ``unit_options`` go to EmulatedUnit (``seconds``, ``garbage``, ``seed``...)."""
         from .emulator import EmulatedUnit
         unit = EmulatedUnit(protocol, rate_hz, **unit_options).start(paused=True)
-        acq = cls(unit.port, protocol, unit.sensor, rate_hz=rate_hz or unit.rate_hz)
+        acq = cls(unit.port, protocol, unit.sensor, rate_hz=rate_hz or unit.rate_hz,
+                  baudrate=getattr(unit.device, "baudrate", None))
         acq.emulator = unit
         return acq
 
@@ -296,8 +299,13 @@ class Acquisition:
         self.stop()
 
     # -- recording --------------------------------------------------------------------------
-    def record_to(self, path: str | Path, meta: dict | None = None) -> RecordingWriter:
-        """Stream every sample from now on to ``path`` (see :mod:`magcal.device.writer`)."""
+    def record_to(self, path: str | Path, meta: dict | None = None) -> RecordingWriter | None:
+        """Stream every sample from now on to ``path`` (see :mod:`magcal.device.writer`).
+        Before a unit's handshake has completed the file is opened with its first sample,
+        so that its header has what the unit said (then None is returned)."""
+        if self.info.handshake and not self._connected:
+            self.record_identified(lambda info: Path(path), meta, wait_s=0.0)
+            return None
         writer = RecordingWriter(path, {**self.recording_meta(), **(meta or {})})
         with self._lock:
             previous, self._writer, self._pending = self._writer, writer, None
@@ -343,11 +351,11 @@ class Acquisition:
     def recording_meta(self) -> dict[str, object]:
         time_base = ("device clock" if self._decoder.has_device_time else
                      f"sample index / nominal rate, re-anchored after stalls over {STALL_S} s")
-        unit = {"unit_id": self._decoder.device_info["unit_id"]} \
-            if "unit_id" in self._decoder.device_info else {}
-        return {**unit, "port": self.port, "protocol": self.protocol, "sensor": self.sensor.id,
+        said = {k: v for k, v in self._decoder.device_info.items() if k in _SAID_IN_STREAM}
+        return {**({"unit_id": said.pop("unit_id")} if "unit_id" in said else {}),
+                "port": self.port, "protocol": self.protocol, "sensor": self.sensor.id,
                 "model": self.sensor.model, "mag_unit": self.sensor.mag_unit,
-                "rate_hz": self.rate_hz, "time_base": time_base, **self._unit_meta}
+                "rate_hz": self.rate_hz, "time_base": time_base, **said, **self._unit_meta}
 
     # -- state ------------------------------------------------------------------------------
     @property
@@ -374,6 +382,7 @@ class Acquisition:
             self._started = 0.0
             self._decode_s = self._max_decode_s = 0.0
             self._unit_meta: dict[str, str] = {}  # what the handshake returned
+            self._connected = False  # the handshake (if any) has completed
         self.buffer.clear()
 
     def _emit(self, kind: str, message: str, cause: str = "") -> None:
@@ -399,8 +408,7 @@ class Acquisition:
         except (serial.SerialException, OSError) as exc:
             cause = str(exc) or type(exc).__name__
         finally:
-            with self._lock:
-                self._decoder.finish()
+            self._ingest(None, time.monotonic())
             self._serial.close()
             ended = f"disconnected: {cause}" if cause else "stopped"
             self._close_writer(ended)
@@ -425,6 +433,7 @@ class Acquisition:
             self._unit_meta = {k: str(v) for k, v in meta.items()}
             if "unit_id" in meta:
                 self._decoder.device_info["unit_id"] = str(meta["unit_id"])
+            self._connected = not self._stop.is_set()
         if self._stop.is_set():
             return
         said = ", ".join(f"{k} {v}" for k, v in meta.items() if k in ("unit_id", "model",
@@ -435,16 +444,13 @@ class Acquisition:
             self._ingest(rest, time.monotonic())
 
     def _failure_message(self, exc: InputError) -> str:
-        if not isinstance(exc, DeviceError):
-            return f"{self.info.label} on {self.port}: {exc}"
-        if isinstance(exc, HandshakeError):
-            heard = (f"{exc.received} bytes came that were not an answer: the baud rate or "
-                     "the protocol may be wrong" if exc.received else "nothing came back")
-            what = f"no answer to {exc.what}"
-        else:
-            heard, what = "", str(exc).rstrip(".")
-        return (f"{self.info.label} on {self.port} ({self.protocol}, {self.baudrate} baud): "
-                f"{what}" + (f"; {heard}" if heard else "") + f". Check {self.info.check}.")
+        """One line: where, what happened, what to check (a refusal names its own remedy)."""
+        where = f"{self.info.label} on {self.port} ({self.protocol}, {self.baudrate} baud)"
+        if not isinstance(exc, HandshakeError):
+            return f"{where}: {exc}"
+        heard = (f"{exc.received} bytes came that were not an answer: the baud rate or the "
+                 "protocol may be wrong" if exc.received else "nothing came back")
+        return f"{where}: no answer to {exc.what}; {heard}. Check {self.info.check}."
 
     def _say_farewell(self) -> None:
         """Tell the unit we are going (e.g. stop streaming); it may already be gone."""
@@ -456,9 +462,12 @@ class Acquisition:
             except (serial.SerialException, OSError):
                 pass
 
-    def _ingest(self, data: bytes, arrival: float) -> None:
+    def _ingest(self, data: bytes | None, arrival: float) -> None:
+        """Decode ``data`` (None: the stream has ended, take what the decoder still held:
+        ``finish()`` may return the rows of packets only the end of the stream confirms)."""
         with self._lock:
-            rows = self._decoder.feed(data)
+            rows = self._decoder.feed(data) if data is not None else self._decoder.finish()
+            rows = np.empty((0, 10)) if rows is None else rows
             if len(rows):
                 self._accept_rows(rows, arrival)
             busy = time.monotonic() - arrival

@@ -127,7 +127,9 @@ def simulation_config(sensor: SensorDescription, rate_hz: float,
 
     The simulator models the paper's unit (magnetometer in counts). For a unit that reports a
     field unit (e.g. uT) the magnetometer's sensitivity and offset are rescaled to the
-    description's nominal sensitivity, keeping the same relative imperfections.
+    description's nominal sensitivity, keeping the same relative imperfections; a description
+    with ``emulated_mag_residual`` (a unit calibrated in the factory, e.g. the MTi's field in
+    a.u. near 1) keeps that fraction of them (sensitivity spread and offset).
     """
     paper = unit_config(seed)
     config = paper.with_overrides(rate_hz=rate_hz, gyro_lsb_per_deg_s=sensor.gyro_lsb_per_deg_s,
@@ -136,9 +138,15 @@ def simulation_config(sensor: SensorDescription, rate_hz: float,
         return config
     nominal = SCENARIOS["paper"].mag_sensitivity  # the same scale for every seed
     scale = float(np.mean(sensor.nominal_sensitivity)) / float(np.mean(nominal))
+    sensitivity, offset = scale * np.asarray(paper.mag_sensitivity), \
+        scale * np.asarray(paper.mag_offset)
+    residual = sensor.extra.get("emulated_mag_residual")
+    if residual is not None:  # a factory-calibrated field (MTi): the imperfections shrunk
+        mean = float(np.mean(sensor.nominal_sensitivity))
+        sensitivity = mean + float(residual) * (sensitivity - np.mean(sensitivity))
+        offset = float(residual) * offset
     return config.with_overrides(
-        mag_sensitivity=tuple(scale * np.asarray(paper.mag_sensitivity)),
-        mag_offset=tuple(scale * np.asarray(paper.mag_offset) + sensor.nominal_offset),
+        mag_sensitivity=tuple(sensitivity), mag_offset=tuple(offset + sensor.nominal_offset),
         mag_quantise=False)  # the encoder quantises to the wire's resolution
 
 
@@ -198,8 +206,9 @@ class EmulatedUnit:
     length of the simulated calibration motion (the seed's, see :func:`unit_config`),
     repeated. ``seconds`` ends the stream cleanly, ``unplug_after`` ends it in the middle of a
     frame; either closes the port, as pulling the cable does. ``log_send_times`` keeps
-    ``(sample_index, time.monotonic())`` per frame in :attr:`send_log` (for latency
-    measurements).
+    ``(sample_index, time.monotonic())`` per good frame sent (not dropped, not corrupted) in
+    :attr:`send_log` (for latency measurements and exact accounting; a device model's index
+    restarts when it starts streaming again).
 
     Thread-safety: :meth:`start`, :meth:`stop` and :meth:`wait` may be called from any thread;
     :attr:`stats` and :attr:`send_log` are written by the streaming thread only.
@@ -368,7 +377,7 @@ class EmulatedUnit:
 
     def _send(self, frames: list[bytes], first_index: int, elapsed: float) -> None:
         draws = self._rng.random((len(frames), 3))
-        out, kept = [], []
+        out, kept, corrupted_before = [], [], self.stats.corrupted
         if self._identification and elapsed >= self._next_id:
             out.append(self._identification)
             self.stats.id_frames += 1
@@ -384,13 +393,15 @@ class EmulatedUnit:
             if u_drop < self.faults["drop"]:
                 self.stats.dropped += 1
                 continue
-            if u_bad < self.faults["bad_crc"]:
-                frame = getattr(self.device, "corrupt", _corrupt_last_byte)(frame)
-                self.stats.corrupted += 1
             out.append(frame)
-            kept.append(index)
+            if u_bad < self.faults["bad_crc"]:
+                out[-1] = getattr(self.device, "corrupt", _corrupt_last_byte)(frame)
+                self.stats.corrupted += 1
+            else:
+                kept.append(index)
+        corrupted = self.stats.corrupted - corrupted_before
         if self._write(b"".join(out)):
-            self.stats.sent += len(kept)
+            self.stats.sent += len(kept) + corrupted
             if self.send_log is not None:
                 now = time.monotonic()
                 self.send_log.extend((index, now) for index in kept)

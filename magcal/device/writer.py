@@ -5,9 +5,8 @@ as leading ``# key: value`` comment lines (which :func:`magcal.recording.load_re
 in ``Recording.meta``). Error counts are only known at the end, so they live in a side file
 ``REC.csv.meta.json``, rewritten atomically at every flush and at close.
 
-Rows without a field sample (a lower-rate magnetometer, CONTRACTS section 2) have NaN field
-values: they are written as empty ``mag`` cells. The header's ``# dropped_samples:`` line is
-written padded and rewritten in place at every flush, so it holds the count so far (a crash
+The header's ``# dropped_samples:`` line (samples the unit sent that never arrived) is written
+padded and rewritten in place at every flush, so it holds the count so far (a crash
 leaves the count at the last flush).
 
 Rows are written whole with one unbuffered ``write`` per flush, at least once a second: a
