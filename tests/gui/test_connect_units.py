@@ -163,3 +163,23 @@ def test_a_card_reconnects_its_unit_while_the_others_go_on(make_set_window, qtbo
     compute(window, qtbot)
     assert window.outcomes[1].recording == second_file
     assert not window.outcomes[1].cause, window.outcomes[1].cause
+
+
+def test_a_unit_that_never_answers_its_handshake_is_named_and_blocks_nothing(make_window,
+                                                                              qtbot):
+    """An MTi whose receive line is cut (it neither answers nor streams): the reader thread
+    gives up, the page says why in one message, the window stays responsive."""
+    window = make_window(autoconnect=False,
+                         unit_options={"device_options": {"answers": False,
+                                                          "streaming": False}})
+    page = window.connect_page
+    page.select_simulated()
+    page.protocol.set_protocol("xsens-mtdata2")
+    page.toggle_connection()
+    assert page.state.text() == "connecting"  # the GUI thread did not wait for the unit
+    window.next_button.click()
+    assert window.stack.currentWidget() is page and "answered" in window.messages.text
+    qtbot.waitUntil(lambda: page.state.text() == "disconnected", timeout=CONNECT_TIMEOUT_MS)
+    assert window.messages.level == "error"
+    assert "MTi" in window.messages.text and "no answer" in window.messages.text
+    assert not window.context.unit.is_connected
