@@ -18,35 +18,12 @@ from magcal.profile import read_profile
 from magcal.recording import load_recording
 from magcal.unit_set import needs_motion
 
-from .conftest import TIME_SCALE
-
 pytestmark = pytest.mark.gui
 CONNECT_TIMEOUT_MS = 20000
 MOTION_TIMEOUT_MS = 90000   # 50-70 s motions at 5x on a loaded 2-core machine
 COMPUTE_TIMEOUT_MS = 180000
 SET_KEYS = {"format", "format_version", "created_utc", "software", "subject", "profiles"}
 ENTRY_KEYS = {"unit_id", "segment", "method", "recording", "profile", "verdict", "refused"}
-
-
-@pytest.fixture
-def make_set_window(qtbot, tmp_path):
-    from magcal_studio.unit_set.window import UnitSetWindow
-    windows = []
-
-    def make(units: int = 3, **options) -> UnitSetWindow:
-        options.setdefault("time_scale", TIME_SCALE)
-        options.setdefault("recordings_root", tmp_path / "recordings")
-        window = UnitSetWindow(units, **options)
-        qtbot.addWidget(window)
-        window.show()
-        windows.append(window)
-        return window
-
-    yield make
-    for window in windows:
-        window.close()
-        assert not any(unit.connected for unit in window.units)
-        assert window.jobs.pool.waitForDone(30000)
 
 
 def connect(window, qtbot, athlete="A017"):
@@ -266,7 +243,7 @@ def test_a_unit_that_says_it_is_another_one_is_named_on_its_card(make_set_window
     connect(window, qtbot)
     card = window.live.cards[1]
     qtbot.waitUntil(lambda: "says it is SIM-0099" in card.title(), timeout=CONNECT_TIMEOUT_MS)
-    assert card.title().startswith("SIM-0002: left thigh")
+    assert card.title().startswith("SIM-0002: femur_l (left thigh)")
     assert window.live.cards[0].title() == "SIM-0001: pelvis"
 
 
