@@ -3,7 +3,13 @@
 :class:`UnitController` owns one :class:`magcal.device.acquisition.Acquisition` (whose reader
 thread alone touches the port) and polls it on a timer: device events become Qt signals, and
 new samples are appended to the session being recorded. Nothing here blocks: the acquisition's
-public calls return within a read timeout.
+public calls return within a read timeout, and a unit with a connect handshake (an MTi, a
+Shimmer3) is asked by the acquisition's reader thread, never by the GUI thread: ``connected``
+comes once it answered, ``disconnected`` with the acquisition's message when it did not.
+
+Protocols are shown by device name (:data:`magcal.device.PROTOCOL_LABELS`), with the baud rate
+where the unit needs it (the units asked over a serial line; a lab unit's USB serial port
+ignores it).
 """
 
 from __future__ import annotations
@@ -14,7 +20,15 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import QObject, QTimer, Signal
 
-from magcal.device import Acquisition, AcquisitionStats, Samples, sensor_for_protocol
+from magcal.device import (
+    PROTOCOL_INFO,
+    PROTOCOL_LABELS,
+    PROTOCOLS,
+    Acquisition,
+    AcquisitionStats,
+    Samples,
+    sensor_for_protocol,
+)
 from magcal.errors import InputError
 from magcal.recording import Recording
 from magcal.sensors import SensorDescription
@@ -22,6 +36,25 @@ from magcal.sensors import SensorDescription
 log = logging.getLogger("magcal_studio")
 SIMULATED = "simulated"  # the port id of the built-in simulated unit
 POLL_MS = 30
+
+
+def protocol_text(protocol: str) -> str:
+    """"Xsens / Movella MTi (Xbus, MTData2), 115200 baud": the name people know the unit by,
+    and the baud rate where it matters (units with a connect handshake)."""
+    info = PROTOCOL_INFO[protocol]
+    baud = f", {info.baudrate} baud" if info.handshake else ""
+    return f"{PROTOCOL_LABELS[protocol]}{baud}"
+
+
+def protocol_choices() -> list[tuple[str, str]]:
+    """(protocol, text) for every protocol field."""
+    return [(protocol, protocol_text(protocol)) for protocol in PROTOCOLS]
+
+
+def open_unit(port: str, protocol: str, sensor: SensorDescription | None = None
+              ) -> Acquisition:
+    """The acquisition of a real unit on ``port`` (not started), at its protocol's baud rate."""
+    return Acquisition(port, protocol, sensor)
 
 
 class SessionBuffer:
@@ -55,6 +88,7 @@ class UnitController(QObject):
     disconnected = Signal(str)    # message naming the cause and the remedy
     stopped = Signal()
     error = Signal(str)
+    handshake = Signal(str)       # a step of the unit's connect handshake (it answered...)
 
     def __init__(self, parent: QObject | None = None, *, time_scale: float = 1.0,
                  simulated_rate_hz: float | None = None, unit_options: dict | None = None):
@@ -69,6 +103,8 @@ class UnitController(QObject):
         self.recording_path: Path | None = None  # while recording
         self.last_recording: Path | None = None   # the latest recording, kept after it ends
         self.port = ""
+        self._answered = False   # the unit answered its handshake (or has none)
+        self._pending: tuple[Path, dict] | None = None  # a recording to open once it has
         self._timer = QTimer(self, interval=POLL_MS, timeout=self._poll)
 
     # -- connection ---------------------------------------------------------------------------
@@ -90,22 +126,25 @@ class UnitController(QObject):
         if port == SIMULATED:
             acq = self._simulated(protocol, sensor)
         else:
-            acq = Acquisition(port, protocol, sensor)
+            acq = open_unit(port, protocol, sensor)
         try:
             acq.start()
         except InputError:
             acq.stop()
             raise
         self.acquisition, self.port = acq, port
+        self._answered = not PROTOCOL_INFO[protocol].handshake  # a unit that just streams
+        self._pending: tuple[Path, dict] | None = None
         self._timer.start()
 
     def _simulated(self, protocol: str, sensor: SensorDescription | None) -> Acquisition:
         """The emulated unit on a pty. With ``time_scale`` k it sends k times its rate while
-        its samples keep their own clock: the motion runs k times faster (tests, demos)."""
+        its samples keep their own clock: the motion runs k times faster (tests, demos). It
+        says it is SIM-0001 (a device model, e.g. an MTi, gives its own id)."""
         sensor = sensor or sensor_for_protocol(protocol)
+        options = {"unit_id": "SIM-0001", **self.unit_options}
         return Acquisition.simulated(protocol, self.simulated_rate_hz or sensor.rate_hz,
-                                     sensor=sensor, time_scale=self.time_scale,
-                                     **self.unit_options)
+                                     sensor=sensor, time_scale=self.time_scale, **options)
 
     def restart_simulated(self) -> None:
         """The simulated athlete follows the instructions: its scripted motion (which starts
@@ -144,12 +183,16 @@ class UnitController(QObject):
         if not self.acquisition:
             raise InputError("no sensor unit connected: connect one on the Connect page first")
         self._drain()  # what arrived before belongs to no session
-        self.acquisition.record_to(path, meta)
+        if self._answered:
+            self.acquisition.record_to(path, meta)
+        else:  # opened once it answered: its handshake's metadata (model, id...) in the file
+            self._pending = (Path(path), meta)
         self.recording_path = self.last_recording = Path(path)
         self.session.start()
         log.info("recording to %s", path)
 
     def stop_recording(self) -> None:
+        self._pending = None  # never answered: nothing was recorded
         if self.acquisition and self.recording_path:
             self._drain()
             self.acquisition.stop_recording()
@@ -163,7 +206,7 @@ class UnitController(QObject):
 
     def _drain(self) -> None:
         block = self.acquisition.buffer.drain()
-        if self.recording_path:
+        if self.recording_path and not self._pending:  # the session holds what the file does
             self.session.append(block)
 
     def _poll(self) -> None:
@@ -174,10 +217,16 @@ class UnitController(QObject):
             event = self.acquisition.events.get_nowait()
             log.info("unit %s: %s", event.kind, event.message)
             if event.kind == "connected":
+                self._answered = True
+                if self._pending and self.recording_path:
+                    self.acquisition.record_to(*self._pending)
+                self._pending = None
                 self.connected.emit(event.message)
-            elif event.kind == "disconnected":
+            elif event.kind in ("disconnected", "failed"):  # gone, or no answer to the handshake
                 self.recording_path = None  # the writer closed the file with everything in it
                 self.disconnected.emit(event.message)
+            elif event.kind == "handshake":
+                self.handshake.emit(event.message)
             elif event.kind == "stopped":
                 self.stopped.emit()
             else:
