@@ -2,15 +2,22 @@
 
 - ``field_norm_spread``: MotionCal's "variance", ``std|m| / mean|m|`` of the calibrated field.
 - ``residual_rms``: ArduPilot's "fitness", RMS of ``|m| - 1`` (fraction of the field).
-- ``gaps``: MotionCal-style coverage: the share of 100 nearly equal-area sphere regions (the
-  Voronoi cells of a 100-point golden-spiral lattice) that no calibrated field direction hits.
+- ``gaps_percent``: MotionCal-style coverage, a property of the recording (one number for
+  every method): the share of 100 nearly equal-area sphere regions (the Voronoi cells of a
+  100-point golden-spiral lattice) that no field direction hits while the segment moves. The
+  directions are the field's first direction carried through the motion by the gyro
+  (:func:`coverage_numbers`): a method's own wrong soft iron spread its field over more of
+  the sphere than the recording visited, and a still unit's noise ball covered it all.
 - ``rotation_deg``: rotation seen about each body axis, ``integral |w_i| dt``.
-- ``excitation``: the rotation-axis spread (see :func:`rotation_axis_spread`).
+- ``moving_s``: time in motion (gyro rate above ``MOVING_RAD_S``, smoothed over
+  ``SMOOTHING_S``).
+- ``rotation_axis_spread``: see :func:`rotation_axis_spread`.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ..geometry import fibonacci_sphere
 from ..recording import Recording
@@ -54,16 +61,21 @@ MOVING_RAD_S = 0.2
 SMOOTHING_S = 0.5
 
 
+def moving_mask(recording: Recording) -> np.ndarray:
+    """Rows where the segment moves: gyro rate averaged over ``SMOOTHING_S`` above
+    ``MOVING_RAD_S``."""
+    window = max(1, int(round(SMOOTHING_S * recording.rate_hz)))
+    rate = np.linalg.norm(recording.gyr, axis=1)
+    return np.convolve(rate, np.ones(window) / window, mode="same") > MOVING_RAD_S
+
+
 def motion_span(recording: Recording) -> tuple[int, int]:
     """Sample range of the recording without long rest at its ends (each end keeps
     ``REST_KEPT_S``). The paper's filters model no gyro bias: during a long rest the bias
     turns their predicted field while the readings stay put, which can derail the estimate
     (seen on BROAD's 40-50 s of rest before the motion), and the rest adds no information."""
     n = len(recording)
-    window = max(1, int(round(SMOOTHING_S * recording.rate_hz)))
-    rate = np.linalg.norm(recording.gyr, axis=1)
-    kernel = np.ones(window) / window
-    moving = np.flatnonzero(np.convolve(rate, kernel, mode="same") > MOVING_RAD_S)
+    moving = np.flatnonzero(moving_mask(recording))
     if not len(moving):
         return 0, n
     keep = int(round(REST_KEPT_S * recording.rate_hz))
@@ -78,7 +90,8 @@ def motion_numbers(recording: Recording) -> dict:
     return {
         "samples": len(recording),
         "duration_s": recording.duration,
-        "rate_hz": recording.rate_hz,
+        "rate_hz": float(f"{recording.rate_hz:.6g}"),  # 100.0, not 100.00000000000213
+        "moving_s": float(np.sum(moving_mask(recording)) * recording.sample_period),
         "rotation_deg": rotation_per_axis_deg(recording).tolist(),
         "rotation_axis_spread": rotation_axis_spread(recording).tolist(),
     }
@@ -86,15 +99,38 @@ def motion_numbers(recording: Recording) -> dict:
 
 def field_numbers(recording: Recording, calibration: Calibration) -> dict:
     """How well a calibration explains the readings (those rows with a field sample): norm
-    residual, spread, coverage."""
+    residual and spread."""
     m = calibration.apply(recording.field_mag)
     norm = np.linalg.norm(m, axis=1)
     return {
+        "field_samples": len(m),
+        "mag_rate_hz": recording.mag_rate_hz,
         "residual_rms": float(np.sqrt(np.mean((norm - 1.0) ** 2))),
         "field_norm_spread": float(np.std(norm) / np.mean(norm)),
-        "gaps_percent": gaps_percent(m),
     }
 
 
-def quality_numbers(recording: Recording, calibration: Calibration) -> dict:
-    return {**motion_numbers(recording), **field_numbers(recording, calibration)}
+def coverage_numbers(recording: Recording, field: np.ndarray, gyro_bias: np.ndarray) -> dict:
+    """``gaps_percent`` of the recording: the field direction of its first field row (from
+    ``field``, rows, NaN where no field sample) carried through the motion by the gyro
+    (``gyro_bias`` removed), counted while the segment moves. The gyro alone spreads it:
+    neither a wrong soft iron nor a still unit's noise can."""
+    seen = moving_mask(recording)
+    first = np.flatnonzero(np.isfinite(field).all(axis=1))
+    if not seen.any() or not len(first):
+        return {"gaps_percent": 100.0}
+    directions = carried_field(recording, field[first[0]], gyro_bias)
+    return {"gaps_percent": gaps_percent(directions[seen])}
+
+
+def carried_field(recording: Recording, start: np.ndarray, gyro_bias: np.ndarray) -> np.ndarray:
+    """The body-frame field at every row, ``start`` at the first, turned by the gyro
+    (``dm/dt = -(w - b) x m``, each interval's mean rate): an inclusive prefix product of
+    the intervals' rotations, in log2(n) batched steps."""
+    rates = 0.5 * (recording.gyr[1:] + recording.gyr[:-1]) - gyro_bias
+    steps = Rotation.from_rotvec(-rates * np.diff(recording.time)[:, None]).as_matrix()
+    shift = 1
+    while shift < len(steps):
+        steps[shift:] = steps[shift:] @ steps[:-shift]
+        shift *= 2
+    return np.vstack([start, steps @ start])

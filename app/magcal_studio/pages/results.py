@@ -157,6 +157,7 @@ class ResultsPage(Page):
         self._fill_quality(result)
         self.convergence.show_histories(labels)
         self.figures = None
+        self.orientation.set_segment(self.context.session.body)
         self.show_report(result.report)
 
     def show_report(self, report) -> None:
@@ -211,7 +212,7 @@ class ResultsPage(Page):
             top.setForeground(1, state_colour("fail" if outcome.verdict == "refused"
                                               else outcome.verdict))
             for check in outcome.checks:
-                measured = check["message"].removeprefix(check["name"]).strip()
+                measured = check["message"].removeprefix(check["name"]).lstrip(": ")
                 item = QTreeWidgetItem([check["name"], check["verdict"], measured])
                 item.setForeground(1, state_colour(check["verdict"]))
                 top.addChild(item)
