@@ -25,10 +25,10 @@ estimated here and subtracted from the gyro before they run:
   (a turn the magnetometer cannot see within its noise), the motion's by nothing.
 
 The lag found with it, when beyond ``LAG_SIGNIFICANT`` of its sigmas, is applied too
-(:meth:`GyroBias.removed_from` delays the gyro by it):
-interpolated phone magnetometers trail the gyro by 10-35 ms, which the paper's model cannot
-represent either (on distorted copies of the Nexus 5 recordings it kept method 2 1.2-1.4 deg
-above its model's floor; ``benchmarks/bench_gyro_bias.py``).
+(:meth:`GyroBias.removed_from` shifts the gyro by it):
+interpolated phone magnetometers are 3-35 ms off the gyro, which the paper's model cannot
+represent either (on distorted copies of the Nexus 5 recordings, ~30 ms behind, method 2 as
+printed was 1.4-3.6 deg above its model's floor, now at most 0.16; ``bench_gyro_bias.py``).
 """
 
 from __future__ import annotations
