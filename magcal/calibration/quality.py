@@ -71,9 +71,10 @@ def moving_mask(recording: Recording) -> np.ndarray:
 
 def motion_span(recording: Recording) -> tuple[int, int]:
     """Sample range of the recording without long rest at its ends (each end keeps
-    ``REST_KEPT_S``). The paper's filters model no gyro bias: during a long rest the bias
-    turns their predicted field while the readings stay put, which can derail the estimate
-    (seen on BROAD's 40-50 s of rest before the motion), and the rest adds no information."""
+    ``REST_KEPT_S``). The paper's filters need it even with the gyro bias removed: during a
+    long rest they grow overconfident in the field before the motion starts, which can
+    derail the estimate (BROAD's 40-50 s of rest before the motion: ``bench_gyro_bias.py``,
+    table 4), and the rest adds no information."""
     n = len(recording)
     moving = np.flatnonzero(moving_mask(recording))
     if not len(moving):
