@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -134,3 +135,18 @@ def validate_recording(path: str | Path, session: Session, progress,
 
 def save_recording(recording: Recording, path: str | Path, progress, cancelled) -> Path:
     return recording.save(path)
+
+
+def start_acquisition(make: Callable[[], device.Acquisition], progress,
+                      cancelled) -> device.Acquisition:
+    """``make()`` the acquisition and open its port, on a worker thread: a Bluetooth (rfcomm)
+    port can take seconds to open. A connection given up meanwhile is stopped here."""
+    progress(0, "opening the port")
+    acquisition = make()
+    try:
+        acquisition.start()
+        cancelled()
+    except BaseException:
+        acquisition.stop()
+        raise
+    return acquisition

@@ -2,7 +2,8 @@
 
 :class:`UnitController` owns one :class:`magcal.device.acquisition.Acquisition` (whose reader
 thread alone touches the port) and polls it on a timer: device events become Qt signals, and
-new samples are appended to the session being recorded. Nothing here blocks: the acquisition's
+new samples are appended to the session being recorded. Nothing here blocks: the port is
+opened on a worker thread (a Bluetooth rfcomm port can take seconds), the acquisition's other
 public calls return within a read timeout, and a unit with a connect handshake (an MTi, a
 Shimmer3) is asked by the acquisition's reader thread, never by the GUI thread: ``connected``
 comes once it answered, ``disconnected`` with the acquisition's message when it did not.
@@ -32,6 +33,9 @@ from magcal.device import (
 from magcal.errors import InputError
 from magcal.recording import Recording
 from magcal.sensors import SensorDescription
+
+from . import tasks
+from .workers import JobRunner
 
 log = logging.getLogger("magcal_studio")
 SIMULATED = "simulated"  # the port id of the built-in simulated unit
@@ -88,6 +92,7 @@ class UnitController(QObject):
     disconnected = Signal(str)    # message naming the cause and the remedy
     stopped = Signal()
     error = Signal(str)
+    open_failed = Signal(str)     # the port could not be opened: the one-line message
     handshake = Signal(str)       # a step of the unit's connect handshake (it answered...)
 
     def __init__(self, parent: QObject | None = None, *, time_scale: float = 1.0,
@@ -105,6 +110,8 @@ class UnitController(QObject):
         self.port = ""
         self._answered = False   # the unit answered its handshake (or has none)
         self._pending: tuple[Path, dict] | None = None  # a recording to open once it has
+        self._opening = None     # the job opening the port
+        self._jobs = JobRunner(self)
         self._timer = QTimer(self, interval=POLL_MS, timeout=self._poll)
 
     # -- connection ---------------------------------------------------------------------------
@@ -120,22 +127,42 @@ class UnitController(QObject):
     def sensor(self) -> SensorDescription | None:
         return self.acquisition.sensor if self.acquisition else None
 
+    @property
+    def is_connecting(self) -> bool:
+        """The port is being opened (on a worker thread)."""
+        return self._opening is not None
+
     def connect_unit(self, port: str, protocol: str, sensor: SensorDescription | None) -> None:
-        """Open ``port`` (or the simulated unit); raises InputError when it cannot."""
+        """Open ``port`` (or the simulated unit) on a worker thread and return at once:
+        ``connected`` follows once the unit streams (or answered its handshake),
+        ``open_failed`` with the one-line message when the port cannot be opened."""
         self.disconnect_unit()
-        if port == SIMULATED:
-            acq = self._simulated(protocol, sensor)
-        else:
-            acq = open_unit(port, protocol, sensor)
-        try:
-            acq.start()
-        except InputError:
-            acq.stop()
-            raise
-        self.acquisition, self.port = acq, port
-        self._answered = not PROTOCOL_INFO[protocol].handshake  # a unit that just streams
-        self._pending: tuple[Path, dict] | None = None
+        make = ((lambda: self._simulated(protocol, sensor)) if port == SIMULATED else
+                (lambda: open_unit(port, protocol, sensor)))
+        self.port, self._answered, self._pending = port, False, None
+        # the signals are queued to this (GUI) thread: ``job`` is bound before they arrive
+        job = self._jobs.start(tasks.start_acquisition, make,
+                               on={"finished": lambda acq: self._opened(job, acq),
+                                   "failed": lambda message: self._open_failed(job, message)})
+        self._opening = job
+
+    def _opened(self, job, acquisition: Acquisition) -> None:
+        if job is not self._opening:  # given up (disconnected) while the port opened
+            acquisition.stop()
+            return
+        self._opening, self.acquisition = None, acquisition
+        self._answered = not PROTOCOL_INFO[acquisition.protocol].handshake  # it just streams
+        if self._pending and self._answered:  # a recording asked for while the port opened
+            self._drain()
+            self.acquisition.record_to(*self._pending)
+            self._pending = None
         self._timer.start()
+
+    def _open_failed(self, job, message: str) -> None:
+        if job is not self._opening:
+            return
+        self._opening, self.recording_path, self._pending = None, None, None
+        self.open_failed.emit(message)
 
     def _simulated(self, protocol: str, sensor: SensorDescription | None) -> Acquisition:
         """The emulated unit on a pty. With ``time_scale`` k it sends k times its rate while
@@ -149,10 +176,13 @@ class UnitController(QObject):
     def restart_simulated(self) -> None:
         """The simulated athlete follows the instructions: its scripted motion (which starts
         still) begins again now."""
-        if self.is_simulated and self.acquisition:
+        if self.is_simulated and self.acquisition:  # its motion starts once its port opened
             self.connect_unit(SIMULATED, self.acquisition.protocol, self.acquisition.sensor)
 
     def disconnect_unit(self) -> None:
+        if self._opening:  # its worker stops the acquisition once the port has opened
+            self._opening.cancel()
+            self._opening = None
         self.stop_recording()
         if self.acquisition:
             self.acquisition.stop()
@@ -180,7 +210,7 @@ class UnitController(QObject):
 
     def start_recording(self, path: Path, meta: dict) -> None:
         """Stream every sample from now on to ``path`` and keep them in :attr:`session`."""
-        if not self.acquisition:
+        if not self.acquisition and not self._opening:
             raise InputError("no sensor unit connected: connect one on the Connect page first")
         self._drain()  # what arrived before belongs to no session
         if self._answered:
@@ -205,6 +235,8 @@ class UnitController(QObject):
         return self.recording_path is not None
 
     def _drain(self) -> None:
+        if not self.acquisition:
+            return
         block = self.acquisition.buffer.drain()
         if self.recording_path and not self._pending:  # the session holds what the file does
             self.session.append(block)

@@ -149,7 +149,9 @@ def test_a_card_reconnects_its_unit_while_the_others_go_on(make_set_window, qtbo
     first_file = window.units[1].recording_path
     kept = load_recording(first_file)
     card.reconnect.click()
-    assert window.units[1].state == "connected" and not card.reconnect.isVisible()
+    assert window.units[1].state == "connecting"  # its port opens on a worker thread
+    qtbot.waitUntil(lambda: window.units[1].state == "connected", timeout=CONNECT_TIMEOUT_MS)
+    assert not card.reconnect.isVisible()
     assert [window.units[i].acquisition for i in (0, 2)] == others, "the others untouched"
     assert all(a.running for a in others)
     second_file = window.units[1].recording_path

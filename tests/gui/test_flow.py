@@ -298,13 +298,13 @@ def test_session_details_are_required_before_recording(make_window, qtbot):
     assert window.messages.level == "warn"
 
 
-def test_a_port_that_cannot_be_opened_names_the_path(make_window, tmp_path):
+def test_a_port_that_cannot_be_opened_names_the_path(make_window, qtbot, tmp_path):
     window = make_window(autoconnect=False)
     page = window.connect_page
     page.port.setEditText(str(tmp_path / "ttyUSB9"))
-    page.toggle_connection()
+    page.toggle_connection()  # the port opens on a worker thread
+    qtbot.waitUntil(lambda: page.state.text() == "not connected", timeout=10000)
     assert not window.context.unit.is_connected
-    assert page.state.text() == "not connected"
     assert f"cannot open port {tmp_path / 'ttyUSB9'}" in window.messages.text
     window.next_button.click()
     assert window.stack.currentWidget() is page

@@ -3,8 +3,9 @@
 One flow for any unit: the port, then the unit by its device name (the baud rate where it
 matters), or "Detect", which asks the unit on the chosen port (that port only, on a worker
 thread) which protocol it speaks and picks it. The simulated unit emulates any of them (an
-MTi answers its handshake as the device does). Connecting a unit with a handshake returns at
-once: the reader thread asks it, and the state badge says "connecting" until it answered."""
+MTi answers its handshake as the device does). Connecting returns at once: a worker thread
+opens the port (a Bluetooth port can take seconds), the reader thread asks a unit with a
+handshake, and the state badge says "connecting" until the unit streams or answered."""
 
 from __future__ import annotations
 
@@ -13,7 +14,6 @@ from PySide6.QtWidgets import QComboBox, QFormLayout, QHBoxLayout, QLabel, QPush
 from serial.tools import list_ports
 
 from magcal.device import sensor_for_protocol
-from magcal.errors import InputError
 from magcal.sensors import DEFAULT_SENSOR, available_sensors, load_sensor
 
 from .. import settings, tasks
@@ -100,6 +100,7 @@ class ConnectPage(Page):
         unit = context.unit
         unit.connected.connect(self._on_connected)
         unit.disconnected.connect(self._on_disconnected)
+        unit.open_failed.connect(self._on_open_failed)
         unit.stopped.connect(self._on_stopped)
         unit.handshake.connect(self.found.setText)
         self._sensor_chosen(self.sensor.currentText())
@@ -147,7 +148,8 @@ class ConnectPage(Page):
                    if port == SIMULATED else
                    "no port chosen: pick one, or type a device path" if not port else
                    "the unit is connected on this port: disconnect it first"
-                   if self.context.unit.is_connected and self.context.unit.port == port else "")
+                   if (self.context.unit.is_connected or self.context.unit.is_connecting)
+                   and self.context.unit.port == port else "")
         if problem:
             self.context.messages.show_message(problem, "warn")
             return
@@ -181,8 +183,9 @@ class ConnectPage(Page):
 
     # -- connection ---------------------------------------------------------------------------
     def toggle_connection(self) -> None:
-        if self.context.unit.is_connected:
-            self.context.unit.disconnect_unit()
+        unit = self.context.unit
+        if unit.is_connected or unit.is_connecting:
+            unit.disconnect_unit()
             self.state.set("disconnected")
             self.connect_button.setText("&Connect")
             return
@@ -191,16 +194,16 @@ class ConnectPage(Page):
             self.context.messages.show_message("no port chosen: pick one, type a device path, "
                                                "or choose the simulated unit", "warn")
             return
-        try:
-            self.context.unit.connect_unit(port, self.protocol.protocol(),
-                                           load_sensor(self.sensor.currentText()))
-        except InputError as exc:
-            self.state.set("not connected", "error")
-            self.context.messages.show_message(str(exc), "error")
-            return
-        self.state.set("connecting", "warn")  # until the unit answered (its handshake)
+        unit.connect_unit(port, self.protocol.protocol(), load_sensor(self.sensor.currentText()))
+        # the port opens on a worker thread; then the unit answers (its handshake)
+        self.state.set("connecting", "warn")
         self.connect_button.setText("&Disconnect")
         settings.remember_port(port)
+
+    def _on_open_failed(self, message: str) -> None:
+        self.state.set("not connected", "error")
+        self.connect_button.setText("&Connect")
+        self.context.messages.show_message(message, "error")
 
     def _on_connected(self, message: str) -> None:
         self.found.setText(message)  # what the unit said about itself (id, model, rate)
@@ -232,6 +235,8 @@ class ConnectPage(Page):
                                f"{stats.overruns}")
 
     def ready_to_leave(self) -> str:
+        if self.context.unit.is_connecting:
+            return "wait until the unit answered"
         if not self.context.unit.is_connected:
             return "connect a sensor unit first"
         return "" if self.context.unit.stats().samples else "wait until the unit answered"

@@ -6,8 +6,9 @@ timer: new samples go to the unit's in-memory session while it records, device e
 the :attr:`UnitSetController.changed` signal. A unit that goes away never stops the others;
 its streamed recording is closed with everything it received, and :meth:`UnitSetController.
 reconnect` connects it again (it records into a new file while the set records) without
-touching the others. Each unit speaks its own protocol (a set may mix an MTi, a Shimmer3 and
-lab units).
+touching the others. Every port is opened on a worker thread (a Bluetooth port can take
+seconds), never on the GUI thread. Each unit speaks its own protocol (a set may mix an MTi,
+a Shimmer3 and lab units).
 
 Simulated units (port ``simulated``) are emulated units, one per seed, each on its own pty
 (or loopback socket where ptys are missing, see :mod:`magcal.device.emulator`).
@@ -30,11 +31,12 @@ from magcal.device import (
     Samples,
     sensor_for_protocol,
 )
-from magcal.errors import InputError
 from magcal.outputs import safe_name
 from magcal.unit_set import SetMember
 
+from ..tasks import start_acquisition
 from ..unit import SIMULATED, open_unit
+from ..workers import Job, JobRunner
 from .buffer import LiveBuffer
 
 log = logging.getLogger("magcal_studio")
@@ -62,7 +64,8 @@ class LiveUnit:
     recording: bool = False
     answered: bool = False              # the unit answered its handshake (or has none)
     pending: tuple | None = None        # (path, meta) of a recording opened once it has
-    state: str = "idle"                 # idle, connected, disconnected, error
+    opening: Job | None = None          # the job opening its port
+    state: str = "idle"                 # idle, connecting, connected, disconnected, error
     message: str = ""
 
     @property
@@ -107,6 +110,7 @@ class UnitSetController(QObject):
         self.folder: Path | None = None     # where the set records, while it does
         self.athlete_id = ""
         self._stopping: list[threading.Thread] = []
+        self._jobs = JobRunner(self)
         self._timer = QTimer(self, interval=POLL_MS, timeout=self.poll)
 
     def set_members(self, members: list[SetMember], options: dict[int, dict] | None = None,
@@ -120,46 +124,61 @@ class UnitSetController(QObject):
                       for i, (m, protocol) in enumerate(zip(members, protocols, strict=True))]
 
     # -- connection ---------------------------------------------------------------------------
-    def connect_all(self) -> list[str]:
-        """Connect every unit not yet connected; the messages of those that could not be."""
-        problems = []
+    def connect_all(self) -> None:
+        """Connect every unit not yet connected, each port opened on a worker thread (a
+        Bluetooth port can take seconds): :attr:`changed` says when each is connected, or
+        failed (``state`` "error", ``message`` naming the cause)."""
         for index, unit in enumerate(self.units):
-            if unit.connected:
-                continue
-            try:
-                self._connect(unit)
-            except InputError as exc:
-                unit.state, unit.message = "error", str(exc)
-                problems.append(f"{unit.member.unit_id}: {exc}")
-            self.changed.emit(index)
+            if not unit.connected and not unit.opening:
+                self._connect(index, unit)
         self._timer.start()
-        return problems
 
-    def _connect(self, unit: LiveUnit) -> None:
+    def _connect(self, index: int, unit: LiveUnit) -> None:
+        """Open the unit's port on a worker; it records once connected while the set records."""
         if unit.simulated:
             sensor = sensor_for_protocol(unit.protocol)
             options = {"seed": unit.seed, "unit_id": unit.member.unit_id, **unit.options}
-            acq = Acquisition.simulated(
-                unit.protocol, self.simulated_rate_hz or sensor.rate_hz, sensor=sensor,
-                time_scale=self.time_scale, **options)
+            rate_hz = self.simulated_rate_hz or sensor.rate_hz
+
+            def make():
+                return Acquisition.simulated(unit.protocol, rate_hz, sensor=sensor,
+                                             time_scale=self.time_scale, **options)
         else:
-            acq = open_unit(unit.member.port, unit.protocol)
-        try:
-            acq.start()
-        except InputError:
+            def make():
+                return open_unit(unit.member.port, unit.protocol)
+        unit.state, unit.message = "connecting", f"opening {unit.member.port}"
+        # the signals are queued to this (GUI) thread: ``job`` is bound before they arrive
+        job = self._jobs.start(start_acquisition, make,
+                               on={"finished": lambda acq: self._opened(index, job, acq),
+                                   "failed": lambda message: self._open_failed(index, job,
+                                                                               message)})
+        unit.opening = job
+
+    def _opened(self, index: int, job, acq: Acquisition) -> None:
+        unit = self.units[index] if index < len(self.units) else None
+        if unit is None or unit.opening is not job:  # given up while the port opened
             acq.stop()
-            raise
+            return
+        unit.opening = None
         unit.acquisition, unit.state, unit.message = acq, "connected", f"reading {acq.port}"
         unit.answered, unit.pending = not PROTOCOL_INFO[unit.protocol].handshake, None
+        if self.folder is not None:
+            self._record(unit)
+        self.changed.emit(index)
+
+    def _open_failed(self, index: int, job, message: str) -> None:
+        unit = self.units[index] if index < len(self.units) else None
+        if unit is None or unit.opening is not job:
+            return
+        unit.opening = None
+        unit.state, unit.message = "error", message
+        self.changed.emit(index)
 
     def _restart_simulated(self, index: int, unit: LiveUnit) -> None:
         """The simulated athlete follows the instructions: the unit's scripted motion (which
-        starts still) begins again now."""
+        starts still) begins again now (and records once its port is open)."""
         self._stop_unit(unit)
-        try:
-            self._connect(unit)
-        except InputError as exc:
-            unit.state, unit.message = "error", str(exc)
+        self._connect(index, unit)
         self.changed.emit(index)
 
     def reconnect(self, index: int) -> None:
@@ -169,13 +188,7 @@ class UnitSetController(QObject):
         unit = self.units[index]
         self._stop_unit(unit)
         unit.options.pop("unplug_after", None)  # a simulated unit's cable is back in
-        try:
-            self._connect(unit)
-        except InputError as exc:
-            unit.state, unit.message = "error", str(exc)
-        else:
-            if self.folder is not None:
-                self._record(unit)
+        self._connect(index, unit)
         self._timer.start()
         self.changed.emit(index)
 
@@ -190,6 +203,10 @@ class UnitSetController(QObject):
         """Stop the unit's acquisition in the background: stopping an emulated unit waits
         for its stream to drain (up to a second), which neither the GUI nor the other units
         should wait for. :meth:`wait_stopped` joins them (at exit)."""
+        if unit.opening:  # its worker stops the acquisition once the port has opened
+            unit.opening.cancel()
+            unit.opening = None
+            unit.state = "idle"
         acq, unit.acquisition = unit.acquisition, None
         if acq:
             unit.state = "idle"
@@ -220,8 +237,8 @@ class UnitSetController(QObject):
         self.folder, self.athlete_id = folder, athlete_id
         for index, unit in enumerate(self.units):
             if unit.simulated and unit.acquisition:
-                self._restart_simulated(index, unit)
-            if unit.connected:
+                self._restart_simulated(index, unit)  # records once its port is open
+            elif unit.connected:
                 self._record(unit)
         log.info("recording %d units to %s", sum(u.recording for u in self.units), folder)
 

@@ -88,6 +88,7 @@ class UnitSetWindow(QMainWindow):
                                             simulated_rate_hz=simulated_rate_hz)
         self.controller.changed.connect(self._unit_changed)
         self.guidance: dict[int, Guidance | None] = {}
+        self._reconnecting: set[int] = set()  # units whose Reconnect awaits its port
         self.fits: dict[int, object] = {}
         self._live_jobs: dict[tuple[str, int], object] = {}
         self.compute_jobs: dict[int, object] = {}
@@ -171,12 +172,8 @@ class UnitSetWindow(QMainWindow):
         self.guidance, self.fits = {}, {}
         columns = 4 if len(members) > 6 else 3 if len(members) > 2 else max(1, len(members))
         self.live.set_cards([f"{m.unit_id}: {_segment(m)}" for m in members], columns)
-        problems = self.controller.connect_all()
-        if problems:
-            self.messages.show_message("; ".join(problems) + ". The other units are connected.",
-                                       "error")
-        else:
-            self.messages.hide()
+        self.messages.hide()
+        self.controller.connect_all()  # each port opens on a worker: _unit_changed follows
         self.live.start_button.setEnabled(True)
         self.live.stop_button.setEnabled(False)
         self.live.instruction.setText("Every unit streams: check each card's rate, then press "
@@ -200,7 +197,15 @@ class UnitSetWindow(QMainWindow):
             self.messages.show_message(f"{unit.member.unit_id} ({_segment(unit.member)}): "
                                        f"{unit.message}{kept}. The other units go on.", "error")
         elif unit.state == "error":
-            self.messages.show_message(f"{unit.member.unit_id}: {unit.message}", "error")
+            failed = [f"{u.member.unit_id}: {u.message}" for u in self.units
+                      if u.state == "error"]
+            others = "" if len(failed) == len(self.units) else ". The other units go on."
+            self.messages.show_message("; ".join(failed) + others, "error")
+        elif unit.state == "connected" and index in self._reconnecting:
+            self._reconnecting.discard(index)
+            again = (f"; it records again into {unit.recording_path.name}, the earlier file is "
+                     "kept" if unit.recording else "")
+            self.messages.show_message(f"{unit.member.unit_id} connected again{again}.", "info")
         self._refresh_guidance_view()
 
     def reconnect_unit(self, index: int) -> None:
@@ -209,12 +214,8 @@ class UnitSetWindow(QMainWindow):
         self.guidance.pop(index, None)
         self.fits.pop(index, None)
         self.live.cards[index].reset()
+        self._reconnecting.add(index)  # _unit_changed says so once its port is open
         self.controller.reconnect(index)
-        unit = self.units[index]
-        if unit.state == "connected":
-            again = (f"; it records again into {unit.recording_path.name}, the earlier file is "
-                     "kept" if unit.recording else "")
-            self.messages.show_message(f"{unit.member.unit_id} connected again{again}.", "info")
 
     # -- step 2: the motion -------------------------------------------------------------------
     def start_motion(self) -> None:
@@ -300,6 +301,8 @@ class UnitSetWindow(QMainWindow):
         self.live.body_map.set_marks(marks, (current.segment, current.side) if current else None)
 
     def _card_state(self, index, unit, gone, waiting, recording) -> tuple[str, str]:
+        if unit.state == "connecting":
+            return "connecting", "idle"
         if unit.state == "error":
             return "not connected", "fail"
         if index in gone:
