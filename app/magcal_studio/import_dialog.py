@@ -3,6 +3,11 @@
 The dialog only collects choices; :func:`magcal.formats.importer.import_files` (the same
 code as ``magcal import``) reads, checks and writes, on a worker. Afterwards the imported
 recordings are listed and one can be opened for an offline session.
+
+The segment is chosen in the session page's field (:class:`~.widgets.segment_picture.
+SegmentField`: OpenSim's body names with the operator's words beside them); for a take of
+several units, "Add" puts ``UNIT=BODY`` into the per-unit list, as ``magcal import --segment``
+takes it (free text there is named by :func:`magcal.segments.column_label`'s rule).
 """
 
 from __future__ import annotations
@@ -27,11 +32,14 @@ from PySide6.QtWidgets import (
 
 from magcal.formats.importer import import_files
 
+from .widgets.segment_picture import SegmentField
+
 FORMATS = (("xsens", "Xsens MT Manager export (.txt)"),
            ("apdm", "APDM export (.csv): one recording per sensor"),
            ("columns", "Delimited text with a column map (.csv, .txt)"))
 DELIMITERS = (("", "from the header"), ("comma", "comma"), ("semicolon", "semicolon"),
               ("tab", "tab"))
+NOT_GIVEN = "not given (the export's own, or the list below)"
 MAP_HINT = "time=t:ms,gyr=gx,gy,gz:deg/s,acc=ax,ay,az:g,mag=mx,my,mz:uT  (or a .json file)"
 
 
@@ -67,7 +75,11 @@ class ImportDialog(QDialog):
         for key, label in DELIMITERS:
             self.delimiter.addItem(label, key)
         self.rate = QLineEdit(placeholderText="only for an export without a time base (Hz)")
-        self.segments = QLineEdit(placeholderText="pelvis, or 00B421AF=pelvis, 00B421E6=tibia_r")
+        self.segment = SegmentField()
+        self.segment.insertItem(0, NOT_GIVEN, "")
+        self.segment.setCurrentIndex(0)
+        self.unit = QLineEdit(placeholderText="unit id (one of a take's units)")
+        self.segments = QLineEdit(placeholderText="per unit: 00B421AF=pelvis, 00B421E6=tibia_r")
         self.folder = QLineEdit(placeholderText="folder for the recordings (<unit id>.csv)")
         self.status = QLabel(wordWrap=True)
         self.written = QListWidget()
@@ -83,7 +95,8 @@ class ImportDialog(QDialog):
                                                     self._choose_map))
         form.addRow("Delimiter", self.delimiter)
         form.addRow("Update rate", self.rate)
-        form.addRow("Segments", self.segments)
+        form.addRow("Segment", self._segment_row())
+        form.addRow("Per unit", self.segments)
         form.addRow("Output folder", self._with_button(self.folder, "Choose...",
                                                        self._choose_folder))
         buttons = QDialogButtonBox()
@@ -100,6 +113,35 @@ class ImportDialog(QDialog):
         layout.addWidget(self.status)
         layout.addWidget(self.written, 1)
         layout.addWidget(buttons)
+
+    def _segment_row(self) -> QWidget:
+        row = QWidget()
+        layout = QHBoxLayout(row)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addWidget(self.segment, 2)
+        layout.addWidget(QLabel("on"))
+        layout.addWidget(self.unit, 1)
+        add = QPushButton("&Add", toolTip="Add this unit's segment to the per-unit list")
+        add.clicked.connect(self.add_segment)
+        layout.addWidget(add)
+        return row
+
+    def _chosen_segment(self) -> str:
+        """``UNIT=BODY`` (a unit id typed), ``BODY`` (one export), or '' (none chosen)."""
+        body, unit = self.segment.body(), self.unit.text().strip()
+        return "" if not body else f"{unit}={body}" if unit else body
+
+    def add_segment(self) -> None:
+        chosen = self._chosen_segment()
+        if chosen:
+            self.segments.setText(", ".join(parse_segments(self.segments.text()) + [chosen]))
+            self.unit.clear()
+            self.segment.setCurrentIndex(0)
+
+    def segment_items(self) -> list[str]:
+        """The ``--segment`` items: the per-unit list, then the field's choice not yet added."""
+        chosen = self._chosen_segment()
+        return parse_segments(self.segments.text()) + ([chosen] if chosen else [])
 
     @staticmethod
     def _with_button(line: QLineEdit, text: str, slot) -> QWidget:
@@ -157,7 +199,7 @@ class ImportDialog(QDialog):
             import_job, self.file_list(), self.format.currentData(), self.folder.text().strip(),
             self.column_map.text().strip() if columns else None,
             self.delimiter.currentData() if columns else None,
-            parse_segments(self.segments.text()), rate_hz,
+            self.segment_items(), rate_hz,
             on={"finished": self._imported, "failed": self._failed})
 
     def _imported(self, written: list[tuple[str, str]]) -> None:

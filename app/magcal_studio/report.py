@@ -324,8 +324,16 @@ def figure_image(data: figs.PostureFigures) -> QImage:
     return image
 
 
-def snapshot_image(data: figs.PostureFigures) -> QImage:
-    """The painted 3D view (it needs no OpenGL) in the middle of the trial."""
+def report_segment(inputs: ReportInputs) -> str:
+    """The segment the unit was on: the recording's name for it ("femur_l"), else the
+    operator's (any name :func:`~.widgets.orientation3d.segment_shape` reads)."""
+    return str(inputs.result.recording.meta.get("segment") or inputs.details.get("segment")
+               or "")
+
+
+def snapshot_image(data: figs.PostureFigures, segment: str = "") -> QImage:
+    """The painted 3D view (it needs no OpenGL) in the middle of the trial, drawing the
+    ``segment``'s body as the results page does (a plain block for a name it does not know)."""
     from .widgets.orientation3d import Body, BoxView
     sample = len(data.time) // 2
     rotations = data.rotations(sample)
@@ -336,6 +344,7 @@ def snapshot_image(data: figs.PostureFigures) -> QImage:
     bodies = [Body(n, rotations[n], "" if n == figs.REFERENCE else series_colour(data, n))
               for n in names[:6]]
     view = BoxView()
+    view.set_segment(segment)
     view.set_bodies(bodies)
     return _render(view, SNAPSHOT_SIZE)
 
@@ -352,7 +361,8 @@ def image_html(document: QTextDocument, name: str, image: QImage, width: float) 
     return f"<p align='center'><img src='{name}' width='{width:.0f}' height='{height:.0f}'></p>"
 
 
-def figures_html(document: QTextDocument, data: figs.PostureFigures, width: float) -> str:
+def figures_html(document: QTextDocument, data: figs.PostureFigures, width: float,
+                 segment: str = "") -> str:
     what = ("against the reference; roll and yaw drawn within half a turn of the reference's "
             "mean, each estimate's constant heading offset removed" if data.has_reference else
             "(no reference in this recording: no heading error)")
@@ -364,7 +374,8 @@ def figures_html(document: QTextDocument, data: figs.PostureFigures, width: floa
         note_html(f"{data.source}: roll, pitch and yaw of every estimator {what}. The "
                   "reference is dashed."),
         "<h2>3D snapshot</h2>",
-        image_html(document, "fig:snapshot", snapshot_image(data), width * SNAPSHOT_WIDTH),
+        image_html(document, "fig:snapshot", snapshot_image(data, segment),
+                   width * SNAPSHOT_WIDTH),
         note_html(f"{data.source} at t = {data.time[len(data.time) // 2]:.1f} s: the "
                   f"reference shaded, the fusion estimates outlined in their colours "
                   f"({snapshot_names}); sensor axes x red, y green, z blue.")])
@@ -392,7 +403,8 @@ def build_document(inputs: ReportInputs, writer: QPdfWriter | None = None) -> QT
               "<h2>Table 2: validation</h2>",
               validation_html(inputs.validation or inputs.result.report)]
     if data is not None:
-        parts.append(figures_html(document, data, document.pageSize().width()))
+        parts.append(figures_html(document, data, document.pageSize().width(),
+                                  report_segment(inputs)))
     parts += ["<h2>Profiles</h2>", profiles_html(inputs.profiles)]
     document.setHtml("".join(parts))
     keep_headings_with_next(document)

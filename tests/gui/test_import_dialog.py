@@ -99,3 +99,42 @@ def test_import_dialog_passes_the_update_rate(qtbot, tmp_path, data_dir):
     dialog.start_import()
     qtbot.waitUntil(lambda: dialog.outcome == "imported", timeout=20000)
     assert load_recording(tmp_path / "x" / "00B40DE4.csv").time[1] == pytest.approx(0.01)
+
+
+def test_import_dialog_segment_field_is_the_session_pages(qtbot, make_window, tmp_path,
+                                                          take_files):
+    """OpenSim's body names with the operator's words beside them, the very field of the
+    session page; Add puts UNIT=BODY into the per-unit list for a take of several units."""
+    from magcal_studio.widgets.segment_picture import SegmentField
+    session_field = make_window(autoconnect=False).session_page.segment
+    dialog = ImportDialog(JobRunner())
+    qtbot.addWidget(dialog)
+    assert isinstance(dialog.segment, SegmentField)
+    offered = [dialog.segment.itemText(i) for i in range(1, dialog.segment.count())]
+    assert offered == [session_field.itemText(i) for i in range(session_field.count())]
+    assert "femur_r \u2014 right thigh" in offered
+    assert dialog.segment.body() == "" and dialog.segment_items() == []  # none forced
+    dialog.files.setText("; ".join(str(f) for f in take_files))
+    dialog.folder.setText(str(tmp_path / "imported"))
+    dialog.unit.setText("00B421AF")
+    dialog.segment.set_segment("pelvis")
+    dialog.add_segment()
+    assert dialog.segments.text() == "00B421AF=pelvis" and dialog.segment.body() == ""
+    dialog.unit.setText("00B421E6")
+    dialog.segment.set_segment("shank", "right")  # chosen, not added: imported all the same
+    assert dialog.segment_items() == ["00B421AF=pelvis", "00B421E6=tibia_r"]
+    dialog.start_import()
+    qtbot.waitUntil(lambda: dialog.outcome == "imported", timeout=20000)
+    assert load_recording(tmp_path / "imported" / "00B421AF.csv").meta["segment"] == "pelvis"
+    assert load_recording(tmp_path / "imported" / "00B421E6.csv").meta["segment"] == "tibia_r"
+
+
+def test_import_dialog_one_export_takes_the_chosen_segment(qtbot, tmp_path, take_files):
+    dialog = ImportDialog(JobRunner())
+    qtbot.addWidget(dialog)
+    dialog.files.setText(str(take_files[0]))
+    dialog.folder.setText(str(tmp_path / "one"))
+    dialog.segment.set_segment("thigh", "left")
+    dialog.start_import()
+    qtbot.waitUntil(lambda: dialog.outcome == "imported", timeout=20000)
+    assert load_recording(tmp_path / "one" / "00B421AF.csv").meta["segment"] == "femur_l"

@@ -132,6 +132,24 @@ def test_session_report_layout_keeps_tables_figures_and_headings_in_place(record
     assert len(images) == 2
 
 
+def test_the_3d_snapshot_draws_the_sessions_segment(recordings, qapp):
+    """The snapshot shows the segment's body as the results page does, not the plain block."""
+    from magcal_studio import tasks
+    result = tasks.calibrated_result(recordings[0], single._no_progress, single._no_progress)
+    inputs = single.ReportInputs(result, details={"segment": "left thigh"})
+    assert single.report_segment(inputs) == "left thigh"
+    result.recording.meta["segment"] = "femur_l"  # the recording's name for it comes first
+    assert single.report_segment(inputs) == "femur_l"
+    document = single.build_document(inputs)
+    from PySide6.QtCore import QUrl
+    from PySide6.QtGui import QTextDocument
+    drawn = document.resource(QTextDocument.ResourceType.ImageResource, QUrl("fig:snapshot"))
+    data = single.posture_figures(inputs)
+    assert drawn == single.snapshot_image(data, "femur_l")
+    assert drawn != single.snapshot_image(data)  # the plain block
+    assert single.snapshot_image(data, "pelvis") != drawn
+
+
 def _blocks(document):
     block = document.begin()
     while block.isValid():
@@ -251,11 +269,14 @@ def test_set_report_from_set_json_has_a_section_per_unit(exported_set, tmp_path)
     assert len(pages) >= 4  # the set's pages, then each unit from a new page
     flat = [" ".join(page.split()) for page in pages]
     assert "Summary" in flat[0] and "U1.json" in flat[0] and "athlete A017" in flat[0]
-    for unit, segment in (("U1", "pelvis"), ("U2", "left thigh"), ("U3", "right thigh")):
+    # OpenSim's body name, the operator's words beside it (as the set window shows them)
+    for unit, segment in (("U1", "pelvis"), ("U2", "femur_l (left thigh)"),
+                          ("U3", "femur_r (right thigh)")):
         starts = [i for i, page in enumerate(flat) if page.startswith(f"{unit}: {segment}")]
         assert len(starts) == 1, f"{unit} does not open a page of its own"
         section = " ".join(flat[starts[0]:starts[0] + 2])
         assert "Table 1" in section and "Quality verdicts" in section
+    assert "U3 femur_r (right thigh)" in flat[0] + flat[1]  # the set's table
     u2 = flat.index(next(p for p in flat if p.startswith("U2:")))
     assert "trial-U2.csv" in " ".join(flat[u2:u2 + 3])  # Table 2 in its unit's section
 

@@ -26,6 +26,7 @@ from magcal.unit_set import UnitOutcome, read_set
 
 from .. import report as single
 from .. import tasks
+from ..widgets.segment_picture import named_segment
 
 UNNAMED = "-"  # a unit id or segment set.json leaves out
 
@@ -51,7 +52,8 @@ def summary_html(outcomes: list[UnitOutcome], exported: dict | None = None) -> s
     for index, outcome in enumerate(outcomes):
         residual = outcome.residual_percent
         filed = names[index] if index < len(names) else None
-        rows.append([outcome.member.unit_id, outcome.member.segment_label, outcome.verdict,
+        rows.append([outcome.member.unit_id, named_segment(outcome.member.segment_label),
+                     outcome.verdict,
                      "-" if residual is None else f"{residual:.2f}",
                      outcome.shown_result.info.label if outcome.method else "-",
                      filed or "-",
@@ -67,7 +69,7 @@ def overview_html(outcomes: list[UnitOutcome], exported: dict | None) -> str:
     text = (f"{usable} of {len(outcomes)} units calibrated well enough for a profile; "
             + (f"{len(names)} profiles exported with set.json." if exported else
                "the set has not been exported yet."))
-    without = [f"{o.member.unit_id} ({o.member.segment_label}): {o.cause}"
+    without = [f"{o.member.unit_id}, {named_segment(o.member.segment_label)}: {o.cause}"
                for o in outcomes if o.cause]
     return (f"<p>{html.escape(text)}</p>" + "".join(
         f"<p><b>No profile for</b> {html.escape(line)}</p>" for line in without))
@@ -83,11 +85,12 @@ def exported_html(doc: dict | None, folder: Path | None) -> str:
 def unit_html(outcome: UnitOutcome, result: tasks.SessionResult | None) -> str:
     """One unit's section, starting on a new page."""
     title = (f"<h2 class='newpage'>{html.escape(outcome.member.unit_id)}: "
-             f"{html.escape(outcome.member.segment_label)}</h2>")
+             f"{html.escape(named_segment(outcome.member.segment_label))}</h2>")
     if result is None:
         return title + f"<p>Not calibrated: {html.escape(outcome.cause)}</p>"
-    inputs = single.ReportInputs(result, details={"unit_id": outcome.member.unit_id,
-                                                  "segment": outcome.member.segment_label})
+    inputs = single.ReportInputs(result, details={
+        "unit_id": outcome.member.unit_id,
+        "segment": named_segment(outcome.member.segment_label)})
     method = outcome.method
     use = (f"Recommended: {tasks.method_label(method)}" if method else "No profile") + \
         f" ({result.session.recommendation().reason})"

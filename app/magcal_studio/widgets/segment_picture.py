@@ -73,6 +73,13 @@ def segment_text(segment: str, side: str = "") -> str:
     return name if name == words else f"{name} ({words})"
 
 
+def named_segment(text: str) -> str:
+    """:func:`segment_text` of a segment given by any of its names ("left thigh", "femur_l");
+    a free-text name as it is."""
+    segment, side = segment_and_side(text)
+    return segment_text(segment, side) if segment else text
+
+
 class SegmentField(QComboBox):
     """A segment chosen by its OpenSim body name; :meth:`segment_and_side` for the guidance."""
 
