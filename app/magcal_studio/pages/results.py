@@ -29,6 +29,7 @@ from PySide6.QtWidgets import (
 from magcal import library
 from magcal.errors import InputError
 from magcal.profile import write_profile
+from magcal.session import refusal_of
 
 from .. import tasks
 from ..figures import PostureFigures, build, from_report
@@ -46,6 +47,17 @@ TABLE1_TIP = ("G: sensitivity (raw units per unit field), B: offset (raw units),
               "determined, hence their large sigmas), S: off-diagonal soft iron, gyro bias and "
               "magnetometer lag (refined method); \u00b1 1 sigma where the method estimates "
               "it; '-' where the method's model fixes the parameter")
+
+
+def poor_profiles_text(session, methods: list[str]) -> str:
+    """What ``magcal calibrate`` says when it refuses these profiles (the failed checks and
+    their remedies), and that saving is its ``--accept-poor``: the file is marked fail."""
+    said = "\n\n".join(f"{session.results[m].info.label} refused: "
+                         f"{refusal_of(session.results[m])}" for m in methods)
+    return (f"The command line refuses {'this profile' if len(methods) == 1 else 'these'}:"
+            f"\n\n{said}\n\nSaving here is its --accept-poor: the profile is written marked "
+            "'fail' (quality verdict fail in the file) and may give wrong headings. "
+            "Save it anyway?")
 
 
 class ResultsPage(Page):
@@ -310,9 +322,8 @@ class ResultsPage(Page):
         if self.result is None:
             return []
         documents = self.profile_documents()
-        poor = [tasks.method_label(m) for m, doc in documents.items()
-                if doc["quality"].get("verdict") == "fail"]
-        if poor and not self.confirm_poor(", ".join(poor)):
+        poor = [m for m, doc in documents.items() if doc["quality"].get("verdict") == "fail"]
+        if poor and not self.confirm_poor(poor_profiles_text(self.result.session, poor)):
             return []
         try:
             paths = [library.save_to_library(doc) if directory is None else
@@ -329,12 +340,11 @@ class ResultsPage(Page):
         log.info("saved %s", ", ".join(map(str, paths)))
         return paths
 
-    def confirm_poor(self, methods: str) -> bool:
-        """Ask before exporting a calibration whose quality verdict is fail."""
+    def confirm_poor(self, text: str) -> bool:
+        """Ask before exporting a calibration whose quality verdict is fail
+        (:func:`poor_profiles_text`)."""
         answer = QMessageBox.warning(
-            self, "Export a failed calibration?",
-            f"The quality verdict of {methods} is 'fail' (see the Quality tab): the profile "
-            "may give wrong headings. Export it anyway?",
+            self, "Save a profile that failed its quality checks?", text,
             QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
             QMessageBox.StandardButton.No)
         return answer == QMessageBox.StandardButton.Yes
