@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from PySide6.QtCore import Qt
+from PySide6.QtCore import QEvent, Qt
 from PySide6.QtGui import QAction, QKeySequence
 from PySide6.QtWidgets import (
     QDockWidget,
@@ -14,7 +14,6 @@ from PySide6.QtWidgets import (
     QMainWindow,
     QMessageBox,
     QPushButton,
-    QStackedWidget,
     QVBoxLayout,
     QWidget,
 )
@@ -37,10 +36,11 @@ from .widgets.badge import Badge
 from .widgets.library_view import LibraryView, describe
 from .widgets.log_view import LogView, QtLogHandler
 from .widgets.message_bar import MessageBar
-from .widgets.step_list import StepList
+from .widgets.step_list import PageStack, StepList
 from .workers import JobRunner
 
 log = logging.getLogger("magcal_studio")
+LAYOUT_SLACK_PX = 40  # the central layout's margins and spacing, the dock's separator
 RECORDING_FILTER = "Recordings (*.csv *.csv.gz);;All files (*)"
 
 
@@ -86,7 +86,7 @@ class MainWindow(QMainWindow):
     def _build_central(self) -> None:
         self.steps = StepList([f"{i}. {page.title}" for i, page in enumerate(self.pages, 1)])
         self.steps.itemClicked.connect(lambda item: self.go_to_step(self.steps.row(item)))
-        self.stack = QStackedWidget()
+        self.stack = PageStack()
         for page in self.pages:
             self.stack.addWidget(page)
         self.back_button = QPushButton("< &Back")
@@ -118,6 +118,35 @@ class MainWindow(QMainWindow):
         self.library_dock.setWidget(self.library)
         self.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, self.library_dock)
         self.library_dock.hide()
+        self.library.width_wanted.connect(lambda _width: self._fit_library())
+
+    def event(self, event) -> bool:
+        if event.type() == QEvent.Type.LayoutRequest:  # before the window's minimum is set
+            self._fit_steps()
+        return super().event(event)
+
+    def _library_width(self) -> int:
+        """What the library dock needs: its minimum, or what shows its comparison whole."""
+        frame = self.library_dock.width() - self.library.width()
+        return max(self.library_dock.minimumSizeHint().width(),
+                   self.library.wanted_width + frame)
+
+    def _fit_steps(self) -> None:
+        """The step list shows numbers only where the library dock beside the page would
+        otherwise widen the window (at 1024 px it did, by 110 px)."""
+        dock = self.library_dock
+        needed = (self.steps.full_width() + self.stack.minimumSizeHint().width()
+                  + self._library_width() + LAYOUT_SLACK_PX)
+        if self.steps.set_compact(dock.isVisible() and not dock.isFloating()
+                                  and needed > self.width()):
+            self.centralWidget().layout().activate()  # before the dock is given its width
+
+    def _fit_library(self) -> None:
+        """The library dock as wide as its comparison needs, taken from the pages (the step
+        list goes compact first where that is needed), never by widening the window."""
+        self._fit_steps()
+        self.resizeDocks([self.library_dock], [self._library_width()],
+                         Qt.Orientation.Horizontal)
 
     def _action(self, menu, text: str, slot, shortcut=None) -> QAction:
         action = menu.addAction(text)

@@ -248,9 +248,11 @@ def _check_drive(done, themes, summaries, expect_gl: bool):
 
 
 # One theme per drive, so that the workers run them side by side: the painted 3D view in the
-# light theme at 1280x800 and the dark one at 1366x700; the OpenGL drive below takes both
+# light theme at 1280x800 and the dark one at 1366x700 and 1024x640 (where the library dock
+# beside the results widened the window); the OpenGL drive below takes both
 # themes at 1280x800 in one process (`--theme both`).
-@pytest.mark.parametrize(("size", "theme"), [("1280x800", "light"), ("1366x700", "dark")])
+@pytest.mark.parametrize(("size", "theme"), [("1280x800", "light"), ("1366x700", "dark"),
+                                             ("1024x640", "dark")])
 def test_screenshots_of_every_page_offscreen(tmp_path, size, theme):
     _check_drive(*_drive(tmp_path, size, "offscreen", theme), expect_gl=False)
 

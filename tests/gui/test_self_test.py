@@ -151,6 +151,37 @@ def test_a_library_comparison_is_shown_whole(make_window, qtbot):
     assert screenshots.view_text_problems(window) == []
 
 
+def test_the_library_dock_fits_beside_a_page_of_a_1024_px_window(make_window, qtbot):
+    """Docked beside the pages of a 1024x640 window, the library's comparison widened the
+    window by 110 px: the step list shows numbers only then, the dock takes the width."""
+    from magcal.calibration import calibrate
+    from magcal.library import save_to_library
+    from magcal.profile import build_profile
+    from magcal.simulate import SimulationConfig, simulate
+    recording, _ = simulate(SimulationConfig(duration_s=40.0), seed=2)
+    for method in ("1", "ellipsoid"):
+        save_to_library(build_profile(calibrate(recording, method=method),
+                                      sensor={"unit_id": "SIM-0001"}))
+    window = make_window(autoconnect=False)
+    window.go(1)  # the session page
+    screenshots.settle_layouts()
+    window.resize(1024, 640)
+    qtbot.waitUntil(lambda: window.width() == 1024)
+    window.library_dock.show()
+    window.library.refresh()
+    unit = window.library.tree.topLevelItem(0)
+    for index in range(2):
+        unit.child(index).setSelected(True)
+    qtbot.waitUntil(lambda: "B - A" in window.library.details.toPlainText())
+    screenshots.settle_layouts()
+    assert window.width() == 1024
+    assert window.steps.compact and window.steps.item(1).toolTip() == "2. Session details"
+    assert screenshots.layout_problems(window, 1024) == []  # the comparison shown whole
+    window.library_dock.hide()
+    qtbot.waitUntil(lambda: not window.steps.compact)  # room again for the steps' names
+    assert window.steps.item(1).text() == "2. Session details"
+
+
 def test_the_live_plots_sparse_axis_keeps_its_tick_labels_apart(qtbot):
     from magcal_studio.widgets.plots import SparseAxis
     view = pg.GraphicsLayoutWidget()

@@ -86,11 +86,6 @@ class ResultsPage(Page):
         self.tabs.addTab(self.posture, "Posture (Figs. 3-5)")
         self.tabs.addTab(self.table2, "Table 2")
         self.tabs.addTab(self._replay_tab(), "3D replay")
-        report = QPushButton("Save &report...", toolTip="One PDF with the session, Table 1, "
-                             "the verdicts, Table 2, Figs. 3-5, a 3D snapshot and the saved "
-                             "profiles with their sha256")
-        report.clicked.connect(self._save_report_dialog)
-        self.tabs.setCornerWidget(report)
         self.body.addWidget(self.tabs, 1)
         self.body.addLayout(self._export_bar())
 
@@ -123,7 +118,8 @@ class ResultsPage(Page):
         return tab
 
     def _export_bar(self) -> QVBoxLayout:
-        """Two rows: export (what, where, what happened), then validation."""
+        """Two rows: export (what, where, what happened), then validation and the report
+        (below the tabs, not beside them: the tabs keep the page's width at 1024 px)."""
         self.method = QComboBox(toolTip="The method whose profile is saved (the recommended "
                                 "one is preselected)")
         # Filled after the first show: grow with the method names, not stay empty-sized.
@@ -137,7 +133,12 @@ class ResultsPage(Page):
         validate.clicked.connect(self.validate_requested)
         self.record_validation = QPushButton("Record a validation &motion")
         self.record_validation.clicked.connect(self.record_validation_requested)
-        self.saved_label = QLabel()  # short text; the full paths are its tooltip
+        report = QPushButton("Save &report...", toolTip="One PDF with the session, Table 1, "
+                             "the verdicts, Table 2, Figs. 3-5, a 3D snapshot and the saved "
+                             "profiles with their sha256")
+        report.clicked.connect(self._save_report_dialog)
+        # short text, wrapped where the page is narrow; the full paths are its tooltip
+        self.saved_label = QLabel(wordWrap=True)
         export, validation = QHBoxLayout(), QHBoxLayout()
         for widget in (QLabel("Export profile"), self.method, self.all_methods,
                        self.save_button, save_as):
@@ -146,6 +147,7 @@ class ResultsPage(Page):
         validation.addWidget(validate)
         validation.addWidget(self.record_validation)
         validation.addStretch(1)
+        validation.addWidget(report)
         rows = QVBoxLayout()
         rows.addLayout(export)
         rows.addLayout(validation)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from PySide6.QtCore import Qt
+from PySide6.QtCore import QSize, Qt, Signal
 from PySide6.QtGui import QFontDatabase
 from PySide6.QtWidgets import (
     QHBoxLayout,
@@ -73,9 +73,12 @@ def compare(docs: list[dict]) -> str:
 
 
 class LibraryView(QWidget):
+    width_wanted = Signal(int)  # the view's width that shows a comparison whole
+
     def __init__(self, messages, parent=None):
         super().__init__(parent)
         self.messages = messages
+        self.wanted_width = 0
         self.tree = QTreeWidget()
         # Two columns fit the dock beside the pages; who and where are in each row's tooltip
         # and the details (four columns ran off the side at 1280x800).
@@ -139,7 +142,9 @@ class LibraryView(QWidget):
 
     def show_text(self, text: str, columns: bool = False) -> None:
         """Prose wraps at the dock's width; columns of numbers are never wrapped into a heap:
-        the view is made as wide as their longest line (it ran off the side at 1280 px)."""
+        :attr:`wanted_width` is the width their longest line needs (it ran off the side at
+        1280 px), asked of the window by :attr:`width_wanted` (a minimum width widened a
+        1024 px window instead)."""
         self.details.setLineWrapMode(QPlainTextEdit.LineWrapMode.NoWrap if columns else
                                      QPlainTextEdit.LineWrapMode.WidgetWidth)
         self.details.setPlainText(text)
@@ -147,7 +152,16 @@ class LibraryView(QWidget):
                        for line in text.splitlines()), default=0) if columns else 0
         frame = 2 * (self.details.frameWidth() + self.details.document().documentMargin()) + \
             self.details.verticalScrollBar().sizeHint().width()
-        self.details.setMinimumWidth(int(longest + frame) + 2 if columns else 0)
+        margins = self.layout().contentsMargins()
+        self.wanted_width = (int(longest + frame) + 2 + margins.left() + margins.right()
+                             if columns else 0)
+        self.updateGeometry()
+        if columns:
+            self.width_wanted.emit(self.wanted_width)
+
+    def sizeHint(self) -> QSize:
+        hint = super().sizeHint()
+        return QSize(max(hint.width(), self.wanted_width), hint.height())
 
     def delete_selected(self) -> None:
         entries = self.entries()
