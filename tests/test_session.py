@@ -91,7 +91,10 @@ def test_table1_rows_in_the_papers_order_with_what_refined_adds(paper_sim):
     assert labels[:9] == ["Gx", "Gy", "Gz", "Bx", "By", "Bz", "psi", "theta", "phi"]
     assert {"Sxy", "gyro bias x", "mag lag"} <= set(labels)
     by_label = {r.label: r for r in rows}
-    assert by_label["psi"].cells["1"] is None and by_label["mag lag"].cells["2"] is None
+    assert by_label["psi"].cells["1"] is None and by_label["Sxy"].cells["2"] is None
+    # the gyro bias and lag removed before the paper's methods, with their 1-sigma
+    assert by_label["gyro bias x"].cells["1"].sigma > 0
+    assert by_label["mag lag"].cells["2"].value == 0.0  # not resolved here: left as recorded
     lag = by_label["mag lag"].cells["refined"]
     assert abs(lag.value) < 5 * lag.sigma + 1.0  # the paper scenario has no lag (ms)
     gx = by_label["Gx"].texts()
@@ -110,7 +113,8 @@ def test_poor_motion_fails_the_verdict_and_is_refused_unless_accepted(poor_csv, 
     doc = json.loads(out.read_text())
     assert doc["quality"]["verdict"] == "fail"
     failed = [c for c in doc["quality"]["checks"] if c["verdict"] == "fail"]
-    assert failed and all(set(c) == {"name", "verdict", "value", "limit", "message"}
+    assert failed and all(set(c) == {"name", "verdict", "value", "limit", "message", "unit",
+                                     "fail_limit"}
                           for c in doc["quality"]["checks"])
 
 
@@ -132,13 +136,15 @@ def test_recommendation_never_picks_a_failed_calibration(paper_sim, poor_csv):
 
 
 def test_validation_trial_decides_the_recommendation(paper_sim):
-    session = Session(paper_sim[0]).run(["1", "2"])
+    # two methods with the same verdict (method 1 warns here: its model has no alignment)
+    session = Session(paper_sim[0]).run(["2", "refined"])
+    assert session.results["2"].verdict == session.results["refined"].verdict
     trial, _ = simulate(SimulationConfig(motion="validation", duration_s=30.0), seed=5)
     report = session.validate(trial)
     heading = {row.name: row.heading_rmse_deg for row in report.rows}
     advice = session.recommendation()
     assert "validation trial" in advice.reason
-    best = min((m for m in ("1", "2")), key=lambda m: heading[f"fusion + {method_info(m).label}"]
+    best = min(("2", "refined"), key=lambda m: heading[f"fusion + {method_info(m).label}"]
                if f"fusion + {method_info(m).label}" in heading else np.inf)
     assert advice.method == best
 
