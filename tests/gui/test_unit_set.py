@@ -188,7 +188,8 @@ def test_refused_unit_among_good_ones(make_set_window, qtbot, tmp_path, monkeypa
         text = subprocess.run(["pdftotext", str(report), "-"], capture_output=True, text=True,
                               check=True).stdout
         flat = " ".join(text.split())
-        for section in ("SIM-0001: pelvis", "SIM-0002: left thigh", "SIM-0003: right thigh"):
+        for section in ("SIM-0001: pelvis", "SIM-0002: femur_l (left thigh)",
+                        "SIM-0003: femur_r (right thigh)"):  # as the set window names them
             assert section in flat
         assert "SIM-0001.json" in flat and "SIM-0002.json" in flat  # the exported profiles
         assert "SIM-0003.json" not in flat
