@@ -29,6 +29,7 @@ from PySide6.QtWidgets import (
 from magcal import library
 from magcal.errors import InputError
 from magcal.profile import write_profile
+from magcal.session import refusal_of
 
 from .. import tasks
 from ..figures import PostureFigures, build, from_report
@@ -46,6 +47,17 @@ TABLE1_TIP = ("G: sensitivity (raw units per unit field), B: offset (raw units),
               "determined, hence their large sigmas), S: off-diagonal soft iron, gyro bias and "
               "magnetometer lag (refined method); \u00b1 1 sigma where the method estimates "
               "it; '-' where the method's model fixes the parameter")
+
+
+def poor_profiles_text(session, methods: list[str]) -> str:
+    """What ``magcal calibrate`` says when it refuses these profiles (the failed checks and
+    their remedies), and that saving is its ``--accept-poor``: the file is marked fail."""
+    said = "\n\n".join(f"{session.results[m].info.label} refused: "
+                         f"{refusal_of(session.results[m])}" for m in methods)
+    return (f"The command line refuses {'this profile' if len(methods) == 1 else 'these'}:"
+            f"\n\n{said}\n\nSaving here is its --accept-poor: the profile is written marked "
+            "'fail' (quality verdict fail in the file) and may give wrong headings. "
+            "Save it anyway?")
 
 
 class ResultsPage(Page):
@@ -74,11 +86,6 @@ class ResultsPage(Page):
         self.tabs.addTab(self.posture, "Posture (Figs. 3-5)")
         self.tabs.addTab(self.table2, "Table 2")
         self.tabs.addTab(self._replay_tab(), "3D replay")
-        report = QPushButton("Save &report...", toolTip="One PDF with the session, Table 1, "
-                             "the verdicts, Table 2, Figs. 3-5, a 3D snapshot and the saved "
-                             "profiles with their sha256")
-        report.clicked.connect(self._save_report_dialog)
-        self.tabs.setCornerWidget(report)
         self.body.addWidget(self.tabs, 1)
         self.body.addLayout(self._export_bar())
 
@@ -111,7 +118,8 @@ class ResultsPage(Page):
         return tab
 
     def _export_bar(self) -> QVBoxLayout:
-        """Two rows: export (what, where, what happened), then validation."""
+        """Two rows: export (what, where, what happened), then validation and the report
+        (below the tabs, not beside them: the tabs keep the page's width at 1024 px)."""
         self.method = QComboBox(toolTip="The method whose profile is saved (the recommended "
                                 "one is preselected)")
         # Filled after the first show: grow with the method names, not stay empty-sized.
@@ -125,7 +133,12 @@ class ResultsPage(Page):
         validate.clicked.connect(self.validate_requested)
         self.record_validation = QPushButton("Record a validation &motion")
         self.record_validation.clicked.connect(self.record_validation_requested)
-        self.saved_label = QLabel()  # short text; the full paths are its tooltip
+        report = QPushButton("Save &report...", toolTip="One PDF with the session, Table 1, "
+                             "the verdicts, Table 2, Figs. 3-5, a 3D snapshot and the saved "
+                             "profiles with their sha256")
+        report.clicked.connect(self._save_report_dialog)
+        # short text, wrapped where the page is narrow; the full paths are its tooltip
+        self.saved_label = QLabel(wordWrap=True)
         export, validation = QHBoxLayout(), QHBoxLayout()
         for widget in (QLabel("Export profile"), self.method, self.all_methods,
                        self.save_button, save_as):
@@ -134,6 +147,7 @@ class ResultsPage(Page):
         validation.addWidget(validate)
         validation.addWidget(self.record_validation)
         validation.addStretch(1)
+        validation.addWidget(report)
         rows = QVBoxLayout()
         rows.addLayout(export)
         rows.addLayout(validation)
@@ -310,9 +324,8 @@ class ResultsPage(Page):
         if self.result is None:
             return []
         documents = self.profile_documents()
-        poor = [tasks.method_label(m) for m, doc in documents.items()
-                if doc["quality"].get("verdict") == "fail"]
-        if poor and not self.confirm_poor(", ".join(poor)):
+        poor = [m for m, doc in documents.items() if doc["quality"].get("verdict") == "fail"]
+        if poor and not self.confirm_poor(poor_profiles_text(self.result.session, poor)):
             return []
         try:
             paths = [library.save_to_library(doc) if directory is None else
@@ -329,12 +342,11 @@ class ResultsPage(Page):
         log.info("saved %s", ", ".join(map(str, paths)))
         return paths
 
-    def confirm_poor(self, methods: str) -> bool:
-        """Ask before exporting a calibration whose quality verdict is fail."""
+    def confirm_poor(self, text: str) -> bool:
+        """Ask before exporting a calibration whose quality verdict is fail
+        (:func:`poor_profiles_text`)."""
         answer = QMessageBox.warning(
-            self, "Export a failed calibration?",
-            f"The quality verdict of {methods} is 'fail' (see the Quality tab): the profile "
-            "may give wrong headings. Export it anyway?",
+            self, "Save a profile that failed its quality checks?", text,
             QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
             QMessageBox.StandardButton.No)
         return answer == QMessageBox.StandardButton.Yes
