@@ -188,3 +188,17 @@ def test_too_short_for_any_estimate_removes_nothing():
     bias = estimate_gyro_bias(recording, truth)
     assert bias.source == "none" and not np.any(bias.rad_s) and bias.lag_s == 0.0
     assert np.all(np.degrees(bias.sigma_rad_s) >= 5.0)  # says it knows nothing
+
+
+def test_a_quiet_steady_turn_is_not_a_still_stretch(data_dir):
+    """At 50 Hz the noisy phone magnetometer hid a steady 20 deg/s turn within its noise: taken
+    for rest, it gave a -20 deg/s "bias" that made methods 1 and 2 diverge."""
+    from magcal.simulate import decimate
+
+    recording = decimate(load_recording(
+        data_dir / "phone_more" / "phone_iPhone4S_d4_calibration.csv.gz"), 2)
+    still = still_samples(recording)
+    if still.any():
+        assert np.degrees(np.abs(recording.gyr[still].mean(axis=0))).max() < 5.0
+    for method in ("1", "2"):
+        calibrate(recording, method)  # no longer refused

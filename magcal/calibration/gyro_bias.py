@@ -42,6 +42,10 @@ STILL_WINDOW_S = 0.5
 STILL_NOISE_FACTOR = 3.0  # a still window's spread is within this many noise sigmas
 MIN_STILL_S = 1.0  # still stretches shorter than this in total are not used
 STILL_FLOOR_RAD_S = np.radians(0.02)  # what hand tremor or a creeping turn may add (1 sigma)
+#: A window whose mean rate exceeds this is turning, however quiet its signals: a noisy phone
+#: magnetometer hides a steady 20 deg/s turn within 3 noise sigmas over 0.5 s, and no lab
+#: unit's bias comes near (ordinary MEMS: 0.5-2 deg/s); its bias then comes from the motion.
+MAX_STILL_RATE_RAD_S = np.radians(5.0)
 #: Windows of 0.5 s, 8 starting within one window's length; variance factor 2 for the
 #: overlap: a reading shared by two windows enters both residuals.
 WINDOWS = Windows(0.5, overlap=8, variance_factor=2.0)
@@ -87,7 +91,8 @@ def still_samples(recording: Recording) -> np.ndarray:
     limits = [STILL_NOISE_FACTOR * estimate_mag_noise(s[rows]) for s, rows in signals]
     for start in range(0, n - length + 1, length):
         window = slice(start, start + length)
-        still[window] = all(
+        turning = np.linalg.norm(recording.gyr[window].mean(axis=0)) > MAX_STILL_RATE_RAD_S
+        still[window] = not turning and all(
             np.all(np.std(s[window][rows[window]], axis=0) <= limit)
             for (s, rows), limit in zip(signals, limits, strict=True)
             if np.count_nonzero(rows[window]) >= 3)
