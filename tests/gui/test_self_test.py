@@ -148,7 +148,9 @@ def test_a_library_comparison_is_shown_whole(make_window, qtbot):
     for index in range(2):
         unit.child(index).setSelected(True)
     qtbot.waitUntil(lambda: "B - A" in window.library.details.toPlainText())
-    assert screenshots.view_text_problems(window) == []
+    # what a person sees once the dock's layout has settled (on a loaded machine the check
+    # could run between the comparison's text and the tree's column resize)
+    qtbot.waitUntil(lambda: screenshots.view_text_problems(window) == [], timeout=3000)
 
 
 def test_the_library_dock_fits_beside_a_page_of_a_1024_px_window(make_window, qtbot):
