@@ -130,8 +130,8 @@ def test_widgets_of_one_layout_drawn_over_each_other_are_reported(qtbot):
     assert screenshots.overlapping_widgets(window)
 
 
-def test_a_library_comparison_is_shown_whole(make_window, qtbot):
-    """The comparison of two profiles ran off the side of the library dock at 1280x800."""
+def _save_two_profiles() -> None:
+    """Two profiles of one unit in the (test's own) library."""
     from magcal.calibration import calibrate
     from magcal.library import save_to_library
     from magcal.profile import build_profile
@@ -140,14 +140,24 @@ def test_a_library_comparison_is_shown_whole(make_window, qtbot):
     for method in ("1", "ellipsoid"):
         save_to_library(build_profile(calibrate(recording, method=method),
                                       sensor={"unit_id": "SIM-0001"}))
-    window = make_window(autoconnect=False)
-    window.resize(1280, 800)
+
+
+def _compare_two_profiles(window, qtbot) -> None:
+    """Open the library dock and select both profiles: it shows their comparison."""
     window.library_dock.show()
     window.library.refresh()
     unit = window.library.tree.topLevelItem(0)
     for index in range(2):
         unit.child(index).setSelected(True)
     qtbot.waitUntil(lambda: "B - A" in window.library.details.toPlainText())
+
+
+def test_a_library_comparison_is_shown_whole(make_window, qtbot):
+    """The comparison of two profiles ran off the side of the library dock at 1280x800."""
+    _save_two_profiles()
+    window = make_window(autoconnect=False)
+    window.resize(1280, 800)
+    _compare_two_profiles(window, qtbot)
     # what a person sees once the dock's layout has settled (on a loaded machine the check
     # could run between the comparison's text and the tree's column resize)
     qtbot.waitUntil(lambda: screenshots.view_text_problems(window) == [], timeout=3000)
@@ -156,25 +166,13 @@ def test_a_library_comparison_is_shown_whole(make_window, qtbot):
 def test_the_library_dock_fits_beside_a_page_of_a_1024_px_window(make_window, qtbot):
     """Docked beside the pages of a 1024x640 window, the library's comparison widened the
     window by 110 px: the step list shows numbers only then, the dock takes the width."""
-    from magcal.calibration import calibrate
-    from magcal.library import save_to_library
-    from magcal.profile import build_profile
-    from magcal.simulate import SimulationConfig, simulate
-    recording, _ = simulate(SimulationConfig(duration_s=40.0), seed=2)
-    for method in ("1", "ellipsoid"):
-        save_to_library(build_profile(calibrate(recording, method=method),
-                                      sensor={"unit_id": "SIM-0001"}))
+    _save_two_profiles()
     window = make_window(autoconnect=False)
     window.go(1)  # the session page
     screenshots.settle_layouts()
     window.resize(1024, 640)
     qtbot.waitUntil(lambda: window.width() == 1024)
-    window.library_dock.show()
-    window.library.refresh()
-    unit = window.library.tree.topLevelItem(0)
-    for index in range(2):
-        unit.child(index).setSelected(True)
-    qtbot.waitUntil(lambda: "B - A" in window.library.details.toPlainText())
+    _compare_two_profiles(window, qtbot)
     screenshots.settle_layouts()
     assert window.width() == 1024
     assert window.steps.compact and window.steps.item(1).toolTip() == "2. Session details"
