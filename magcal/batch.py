@@ -271,7 +271,6 @@ def run_batch(study: Path, out: Path, options: BatchOptions, executor: Executor,
     pending: dict[Future, tuple] = {}
     unit_entries: dict[str, list[dict | None]] = {}
     open_units = {s.name: len(s.calibrations) for s in sessions}
-    by_name = {s.name: s for s in sessions}
 
     def finish_unit(session: StudySession, index: int, entry: dict) -> None:
         unit_entries[session.name][index] = entry
@@ -349,7 +348,7 @@ def run_batch(study: Path, out: Path, options: BatchOptions, executor: Executor,
                 bar.step(key)
                 finish_unit(session, index, _entry_for_manifest(record))
                 if open_units[session.name] == 0:
-                    bar.line(_session_line(by_name[session.name], unit_entries[session.name]))
+                    bar.line(_session_line(session, unit_entries[session.name]))
             else:
                 if not crash:
                     manifest.record(key, inputs, opts, record["outputs"], out,

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..calibration.methods import METHOD_IDS
+from .posture import fusion_options
 
 
 def register(commands) -> None:
@@ -22,10 +23,7 @@ def register(commands) -> None:
     p.add_argument("--init", choices=("auto", "nominal"), default="auto")
     p.add_argument("--accept-poor", action="store_true",
                    help="also write profiles whose quality verdict is fail")
-    p.add_argument("--mag-rejection", action="store_true", default=True,
-                   help="VQF's magnetic disturbance rejection in the trials (default on)")
-    p.add_argument("--no-mag-rejection", dest="mag_rejection", action="store_false")
-    p.add_argument("--variant", choices=("offline", "real-time"), default="offline")
+    fusion_options(p, rejection_default=True)  # the trials' VQF settings, as posture's
     where = p.add_mutually_exclusive_group()
     where.add_argument("--jobs", type=int, metavar="N",
                        help="local worker processes (default: all cores)")

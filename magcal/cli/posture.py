@@ -31,7 +31,7 @@ def register(commands) -> None:
                          help="6D fusion: gyroscope and accelerometer only")
     posture.add_argument("--gyro-only", action="store_true",
                          help="integrate the gyroscope alone (the paper's 'gyro sensor' row)")
-    _fusion_options(posture, rejection_default=True)
+    fusion_options(posture, rejection_default=True)
     posture.add_argument("-o", "--output", type=Path, required=True, metavar="POSTURE.csv")
     posture.set_defaults(run=run_posture)
 
@@ -44,14 +44,14 @@ def register(commands) -> None:
     validate.add_argument("--profile", type=Path, action="append", default=[], metavar="P.json",
                           help="a profile to validate (repeat for several), or a set.json "
                                "(the profile of the recording's unit)")
-    _fusion_options(validate, rejection_default=False)
+    fusion_options(validate, rejection_default=False)
     validate.add_argument("--json", action="store_true", help="machine-readable output")
     validate.add_argument("--plot", type=Path, metavar="OUT.svg",
                           help="draw roll, pitch, yaw over time against the reference (SVG)")
     validate.set_defaults(run=run_validate)
 
 
-def _fusion_options(parser: argparse.ArgumentParser, rejection_default: bool) -> None:
+def fusion_options(parser: argparse.ArgumentParser, rejection_default: bool) -> None:
     parser.add_argument("--mag-rejection", action=argparse.BooleanOptionalAction,
                         default=rejection_default,
                         help="VQF's magnetic disturbance rejection (default: %(default)s)")
