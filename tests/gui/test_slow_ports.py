@@ -55,13 +55,19 @@ class SlowPorts:
 
 
 
-def test_connect_keeps_the_window_running_while_the_port_opens(make_window, qtbot, monkeypatch):
-    slow = SlowPorts(monkeypatch)
+def _connect_slowly(make_window, protocol: str = "csv"):
+    """A window whose connect page starts connecting to the slow port."""
     window = make_window(autoconnect=False)
     page = window.connect_page
     page.port.setEditText(SLOW_PORT)
-    page.protocol.set_protocol("csv")
+    page.protocol.set_protocol(protocol)
     page.toggle_connection()
+    return window, page
+
+
+def test_connect_keeps_the_window_running_while_the_port_opens(make_window, qtbot, monkeypatch):
+    slow = SlowPorts(monkeypatch)
+    window, page = _connect_slowly(make_window)
     assert page.state.text() == "connecting"
     qtbot.waitUntil(lambda: page.state.text() == "connected", timeout=CONNECT_TIMEOUT_MS)
     assert slow.seen and slow.seen[0] >= TICKS, "the GUI froze while the port opened"
@@ -87,11 +93,7 @@ def test_a_port_that_fails_slowly_shows_the_one_line_error(make_window, qtbot, m
 def test_disconnecting_while_the_port_opens_leaves_nothing_running(make_window, qtbot,
                                                                    monkeypatch):
     slow = SlowPorts(monkeypatch)
-    window = make_window(autoconnect=False)
-    page = window.connect_page
-    page.port.setEditText(SLOW_PORT)
-    page.protocol.set_protocol("csv")
-    page.toggle_connection()
+    window, page = _connect_slowly(make_window)
     page.toggle_connection()  # given up before the port opened
     assert page.state.text() == "disconnected"
     qtbot.waitUntil(lambda: bool(slow.seen), timeout=CONNECT_TIMEOUT_MS)
